@@ -1,0 +1,71 @@
+"""The ``dobc`` command: argument parsing and error-to-exit-code only.
+
+Exit codes: 0 success, 2 bad input (one line on stderr, no traceback), 1 anything
+else (traceback only with ``--debug``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from collections.abc import Sequence
+
+from .errors import DOBCError
+
+__all__ = ["main"]
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from . import two_link
+    from .controllers import PaperDOBController
+    from .robot import RobotModel
+
+    robot = RobotModel.from_urdf(two_link.urdf_path("nominal"))
+    ctrl = PaperDOBController(robot, two_link.PAPER_GAINS.mu, two_link.PAPER_GAINS.psi)
+    ref = two_link.paper_reference()
+    r0 = ref(0.0)
+    ctrl.reset(r0.q, r0.v)
+    tau = ctrl.step(r0.q, r0.v, r0.q, r0.v, r0.a, 1e-3)
+    print(f"two-link arm, paper's controller at t = 0: tau = {np.round(tau, 3)} N·m")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dobc", description="Disturbance-observer-based tracking control on Pinocchio."
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="one step of the paper's controller on the two-link arm")
+    demo.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``dobc`` console script."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except DOBCError as exc:
+        print(f"dobc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dobc {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(
+            f"dobc {args.command}: internal error: {type(exc).__name__}: {exc}"
+            " (rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,248 @@
+"""Tracking controllers: the paper's law (7) with its observer, generic over any arm.
+
+Every controller has one interface:
+
+- continuous-time pieces for a simulator: `Controller.initial_state`,
+  `Controller.torque` (τ from t's state, reference and observer state x) and
+  `Controller.state_derivative` (ẋ, given the torque actually applied);
+- a real-loop API: `Controller.reset` then `Controller.step`, which returns τ and
+  integrates the observer state over the control period (explicit Euler, the
+  discrete observer a real controller runs).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import _validation as check
+from ._dynamics import NominalDynamics
+from .errors import InvalidParameterError
+from .observers import Observer, PaperObserver
+
+if TYPE_CHECKING:
+    from .robot import RobotModel
+    from .trajectories import Reference
+
+__all__ = ["Controller", "PaperDOBController"]
+
+
+class Controller(ABC):
+    """A tracking law plus, optionally, a disturbance observer whose d̂ is added to τ.
+
+    Parameters
+    ----------
+    robot
+        The nominal model: what the controller knows.
+    observer
+        The disturbance observer, or None (then d̂ = 0).
+    torque_limit
+        Optional symmetric saturation of the output [N·m] (scalar or per joint).
+    """
+
+    #: Short name used in tables and on the command line.
+    name: str = "controller"
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        observer: Observer | None = None,
+        *,
+        torque_limit: float | np.ndarray | None = None,
+    ) -> None:
+        self.robot = robot
+        self.nq, self.nv = robot.nq, robot.nv
+        self.observer = observer
+        self.torque_limit = (
+            None if torque_limit is None else check.gain(torque_limit, self.nv, "torque_limit")
+        )
+        self._dyn = NominalDynamics(robot)
+        self._zero = np.zeros(self.nv)
+        self._x = np.zeros(self.state_size)
+
+    # ------------------------------------------------------------- the law
+    @abstractmethod
+    def law(
+        self,
+        dyn: NominalDynamics,
+        v: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+        E: np.ndarray,
+        Edot: np.ndarray,
+    ) -> np.ndarray:
+        """τ without the disturbance estimate [N·m]."""
+
+    @property
+    def state_size(self) -> int:
+        """Size of the controller's state x (the observer's z; 0 without observer)."""
+        return 0 if self.observer is None else self.observer.state_size
+
+    # --------------------------------------------- continuous-time pieces
+    def initial_state(
+        self, q0: np.ndarray, v0: np.ndarray, dhat0: np.ndarray | None = None
+    ) -> np.ndarray:
+        """x(0) such that d̂(0) = ``dhat0`` (default 0) [N·m]."""
+        q0 = check.vector(q0, self.nq, "q0")
+        v0 = check.vector(v0, self.nv, "v0")
+        if self.observer is None:
+            if dhat0 is not None and np.any(check.vector(dhat0, self.nv, "dhat0")):
+                raise InvalidParameterError(
+                    f"dhat0 given to {type(self).__name__} without an observer"
+                )
+            return np.zeros(0)
+        d0 = self._zero if dhat0 is None else check.vector(dhat0, self.nv, "dhat0")
+        return self.observer.initial_state(self._dyn.update(q0, v0), v0, d0)
+
+    def disturbance_estimate(self, q: np.ndarray, v: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """d̂(q, v, x) [N·m] (zero without an observer)."""
+        if self.observer is None:
+            return self._zero.copy()
+        return self.observer.estimate(self._dyn.update(q, v), v, x)
+
+    def torque(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+        x: np.ndarray,
+    ) -> np.ndarray:
+        """τ = law + d̂ [N·m], saturated at ``torque_limit`` if one is set (paper (7))."""
+        dyn = self._dyn.update(q, v)
+        E = dyn.difference(q, q_d)
+        tau = self.law(dyn, v, v_d, a_d, E, v_d - v)
+        if self.observer is not None:
+            tau = tau + self.observer.estimate(dyn, v, x)
+        if self.torque_limit is not None:
+            np.clip(tau, -self.torque_limit, self.torque_limit, out=tau)
+        return tau
+
+    def state_derivative(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+        x: np.ndarray,
+        tau: np.ndarray,
+    ) -> np.ndarray:
+        """ẋ, given the torque ``tau`` actually applied to the plant [N·m]."""
+        if self.observer is None:
+            return np.zeros(0)
+        dyn = self._dyn.update(q, v)
+        E = dyn.difference(q, q_d)
+        return self.observer.derivative(dyn, v, v_d, a_d, E, v_d - v, x, tau)
+
+    # ------------------------------------------------------ real-loop API
+    def reset(self, q0: np.ndarray, v0: np.ndarray, dhat0: np.ndarray | None = None) -> None:
+        """Start the observer at (q0, v0) with d̂ = ``dhat0`` (default 0)."""
+        self._x = self.initial_state(q0, v0, dhat0)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The observer state x held between `step` calls (a copy)."""
+        return self._x.copy()
+
+    def step(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
+        """One control period: τ from the measured (q, v) and the reference, then the
+        observer state advanced over ``dt`` [s] by explicit Euler. Returns τ [N·m]."""
+        q = check.vector(q, self.nq, "q")
+        v = check.vector(v, self.nv, "v")
+        q_d = check.vector(q_d, self.nq, "q_d")
+        v_d = check.vector(v_d, self.nv, "v_d")
+        a_d = check.vector(a_d, self.nv, "a_d")
+        dt = check.positive_scalar(dt, "dt")
+        tau = self.torque(q, v, q_d, v_d, a_d, self._x)
+        if self.observer is not None:
+            self._x = self._x + dt * self.state_derivative(q, v, q_d, v_d, a_d, self._x, tau)
+        return tau
+
+    def step_reference(self, q: np.ndarray, v: np.ndarray, ref: Reference, dt: float) -> np.ndarray:
+        """`step` with the reference as a `Reference` (q_d, v_d, a_d)."""
+        return self.step(q, v, ref.q, ref.v, ref.a, dt)
+
+    def disturbance_estimate_now(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """d̂ from the state held between `step` calls, at the measured (q, v)."""
+        return self.disturbance_estimate(q, v, self._x)
+
+
+class PaperDOBController(Controller):
+    """The paper's disturbance-observer-based tracking controller, for any arm.
+
+        τ = M_n(q) q̈_d + C_n(q, q̇) q̇_d + G_n(q) + K_p E + d̂            paper (7)
+        ż = φ⁻¹ q̈_d + α q̇_d + μ⁻¹ψ E,   d̂ = z − φ⁻¹ q̇                    paper (8), (9)
+        φ⁻¹ = μ⁻¹ψK_p⁻¹ M_n,   α = μ⁻¹ψK_p⁻¹ Ṁ_n,   K_p = μ + I          paper (38), (40)
+
+    Parameters
+    ----------
+    robot
+        The nominal model.
+    mu, psi
+        The paper's μ and ψ (scalar, as in the paper, or one per joint) [N·m/rad].
+        K_p = μ + 1 and the observer bandwidth is β = ψ / (μ K_p) [1/s].
+    observer
+        False for the law alone, d̂ forced to zero (the ablation).
+    torque_limit
+        Optional output saturation [N·m].
+
+    With per-joint gains φ⁻¹ = D M_n with D = μ⁻¹ψK_p⁻¹ diagonal, and the observer
+    still gives d̂̇ = D(d − d̂) + D C_nᵀ Ė (EQUATIONS §3); the paper's proof assumes
+    scalar gains. The law has no damping: see `DampedDOBController`.
+    """
+
+    name = "paper"
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        mu: float | np.ndarray,
+        psi: float | np.ndarray,
+        *,
+        observer: bool = True,
+        torque_limit: float | np.ndarray | None = None,
+    ) -> None:
+        self.mu = check.gain(mu, robot.nv, "mu")
+        self.psi = check.gain(psi, robot.nv, "psi")
+        self.kp = self.mu + 1.0  # paper (38)
+        self.beta = self.psi / (self.mu * self.kp)  # μ⁻¹ψK_p⁻¹, paper (40)
+        obs = PaperObserver(robot, self.beta, self.kp) if observer else None
+        super().__init__(robot, obs, torque_limit=torque_limit)
+
+    @classmethod
+    def from_bandwidth(
+        cls,
+        robot: RobotModel,
+        kp: float | np.ndarray,
+        observer_bandwidth: float | np.ndarray,
+        **kwargs: object,
+    ) -> PaperDOBController:
+        """Design by (K_p [N·m/rad], β [1/s]): μ = K_p − 1, ψ = β μ K_p (EQUATIONS §6)."""
+        kp_arr = check.gain(kp, robot.nv, "kp")
+        if np.any(kp_arr <= 1.0):
+            raise InvalidParameterError(
+                f"kp must be > 1 for the paper's law (K_p = μ + 1 with μ > 0), got {kp_arr}"
+            )
+        beta = check.gain(observer_bandwidth, robot.nv, "observer_bandwidth")
+        mu = kp_arr - 1.0
+        return cls(robot, mu, beta * mu * kp_arr, **kwargs)  # type: ignore[arg-type]
+
+    @property
+    def observer_bandwidth(self) -> np.ndarray:
+        """β = ψ / (μ (μ + 1)) per joint [1/s]."""
+        return self.beta.copy()
+
+    def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
+        return dyn.M @ a_d + dyn.C @ v_d + dyn.G + self.kp * E  # paper (7)

@@ -1,0 +1,137 @@
+"""Disturbance observers: the paper's (EQUATIONS §3) and the torque-based NDOB (§6).
+
+Every observer has one interface. Its state z (size nv) gives the estimate
+d̂ = z − p(q, v) with p = L M_n(q) v, L a per-joint gain; `derivative` gives ż from
+the nominal dynamics at the current state, the reference, the tracking error and the
+torque actually applied. A controller owns its observer and evaluates the nominal
+dynamics once for both.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import _validation as check
+
+if TYPE_CHECKING:
+    from ._dynamics import NominalDynamics
+    from .robot import RobotModel
+
+__all__ = ["Observer", "PaperObserver", "TorqueNDOB"]
+
+
+class Observer(ABC):
+    """A disturbance observer with state z (size nv) and estimate d̂ = z − L M_n(q) v."""
+
+    #: Per-joint observer gain L [1/s]: p = L M_n v (for the paper's observer L = β).
+    gain: np.ndarray
+
+    def __init__(self, robot: RobotModel, gain: float | np.ndarray) -> None:
+        self.nv = robot.nv
+        self.gain = check.gain(gain, robot.nv, "observer gain")
+        self._p = np.zeros(self.nv)
+
+    @property
+    def state_size(self) -> int:
+        """Size of the observer state z."""
+        return self.nv
+
+    def p(self, dyn: NominalDynamics, v: np.ndarray) -> np.ndarray:
+        """p(q, v) = φ⁻¹ v = L M_n(q) v (paper (32), (49))."""
+        return self.gain * (dyn.M @ v)
+
+    def phi_inv(self, dyn: NominalDynamics) -> np.ndarray:
+        """φ⁻¹(q) = L M_n(q) (paper (40); β M_n for scalar gains)."""
+        return self.gain[:, None] * dyn.M
+
+    def alpha(self, dyn: NominalDynamics) -> np.ndarray:
+        """α = dφ⁻¹/dt = L Ṁ_n(q, v) (paper (48))."""
+        return self.gain[:, None] * dyn.Mdot
+
+    def initial_state(self, dyn: NominalDynamics, v: np.ndarray, dhat0: np.ndarray) -> np.ndarray:
+        """z(0) = p(q(0), v(0)) + d̂₀, so that d̂(0) = d̂₀."""
+        return self.p(dyn, v) + dhat0
+
+    def estimate(self, dyn: NominalDynamics, v: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """d̂ = z − p(q, v) [N·m] (paper (9))."""
+        return z - self.p(dyn, v)
+
+    @abstractmethod
+    def derivative(
+        self,
+        dyn: NominalDynamics,
+        v: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+        E: np.ndarray,
+        Edot: np.ndarray,
+        z: np.ndarray,
+        tau: np.ndarray,
+    ) -> np.ndarray:
+        """ż at the current state; ``tau`` is the torque actually applied [N·m]."""
+
+
+class PaperObserver(Observer):
+    """The paper's observer (8)–(10), generalised to n DOF, optionally made consistent
+    with a damped law.
+
+        ż = L [M_n a_d + Ṁ_n v_d + K_p E + K_d Ė − c C_nᵀ Ė]
+
+    With ``kd = 0`` and ``decouple = False`` this is exactly paper (8):
+    L M_n = φ⁻¹, L Ṁ_n = α and L K_p = μ⁻¹ψ. It is designed for the law
+    τ = M_n a_d + C_n v_d + G_n + K_p E + K_d Ė + d̂ and, under it, gives
+
+        d̂̇ = L (d − d̂) + (1 − c) L C_nᵀ Ė                  (EQUATIONS §3, §6)
+
+    so with ``decouple = True`` (c = 1) d̂ is a first-order lag of d with bandwidth L.
+    It uses the law's structure, not the applied torque: beside another law, use
+    `TorqueNDOB`.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        gain: float | np.ndarray,
+        kp: float | np.ndarray,
+        kd: float | np.ndarray = 0.0,
+        *,
+        decouple: bool = False,
+    ) -> None:
+        super().__init__(robot, gain)
+        self.kp = check.gain(kp, robot.nv, "kp")
+        self.kd = check.gain(kd, robot.nv, "kd", strictly_positive=False)
+        self.decouple = bool(decouple)
+
+    def derivative(self, dyn, v, v_d, a_d, E, Edot, z, tau):  # type: ignore[override]
+        inner = dyn.M @ a_d + dyn.Mdot @ v_d + self.kp * E  # paper (8)
+        if self.decouple:
+            inner += self.kd * Edot - dyn.C.T @ Edot  # EQUATIONS §6
+        elif np.any(self.kd):
+            inner += self.kd * Edot
+        return self.gain * inner
+
+
+class TorqueNDOB(Observer):
+    """The torque-based nonlinear disturbance observer (Chen et al. 2000; EQUATIONS §6).
+
+        ż = L (τ + C_nᵀ v − G_n + p − z),   d̂ = z − p,   p = L M_n(q) v
+        ⇒  d̂̇ = L (d − d̂)
+
+    ``bandwidth`` L [rad/s] is a scalar or one per joint. It needs only the applied
+    torque τ (after saturation), so it works beside any control law.
+    """
+
+    def __init__(self, robot: RobotModel, bandwidth: float | np.ndarray) -> None:
+        super().__init__(robot, check.gain(bandwidth, robot.nv, "bandwidth"))
+
+    @property
+    def bandwidth(self) -> np.ndarray:
+        """Per-joint bandwidth L [rad/s]."""
+        return self.gain
+
+    def derivative(self, dyn, v, v_d, a_d, E, Edot, z, tau):  # type: ignore[override]
+        p = self.p(dyn, v)
+        return self.gain * (tau + dyn.C.T @ v - dyn.G + p - z)

@@ -1,0 +1,488 @@
+"""`RobotModel`: a fixed-base, fully actuated arm on Pinocchio, and its nominal dynamics.
+
+Everything dynamic comes from Pinocchio (EQUATIONS §1): M by CRBA, the Christoffel
+Coriolis matrix C (for which Ṁ = C + Cᵀ and Ṁ − 2C is skew), G by
+``computeGeneralizedGravity``, forward dynamics by ABA.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from . import _validation as check
+from .errors import InvalidParameterError, ModelError, RobotFileNotFoundError, UnknownNameError
+
+__all__ = ["RobotModel", "example_robot_names"]
+
+# One actuator drives one degree of freedom: these are the joints dobc accepts.
+_ACTUATED_JOINTS = {
+    "JointModelRX",
+    "JointModelRY",
+    "JointModelRZ",
+    "JointModelRevoluteUnaligned",
+    "JointModelRUBX",
+    "JointModelRUBY",
+    "JointModelRUBZ",
+    "JointModelRevoluteUnboundedUnaligned",
+    "JointModelPX",
+    "JointModelPY",
+    "JointModelPZ",
+    "JointModelPrismaticUnaligned",
+    "JointModelHX",
+    "JointModelHY",
+    "JointModelHZ",
+    "JointModelHelicalUnaligned",
+}
+
+
+def example_robot_names() -> list[str]:
+    """The names `RobotModel.from_example` accepts (example-robot-data's robots)."""
+    from example_robot_data.robots_loader import ROBOTS
+
+    return sorted(ROBOTS)
+
+
+@contextlib.contextmanager
+def _captured_stderr() -> Iterator[list[str]]:
+    """Capture what C++ (urdfdom) writes to file descriptor 2, to put it in our message."""
+    out: list[str] = []
+    try:
+        saved = os.dup(2)
+    except OSError:  # no real stderr (some notebook kernels): nothing to capture
+        yield out
+        return
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
+            out.extend(
+                line.strip()
+                for line in text.splitlines()
+                if line.strip() and not line.strip().startswith("at line")
+            )
+
+
+def _parse_urdf(source: str, *, is_path: bool) -> pin.Model:
+    what = f"URDF file {source}" if is_path else "URDF text"
+    with _captured_stderr() as messages:
+        try:
+            model = pin.buildModelFromUrdf(source) if is_path else pin.buildModelFromXML(source)
+        except (ValueError, RuntimeError) as exc:
+            error: Exception | None = exc
+        else:
+            error = None
+    if error is not None:
+        detail = "; ".join(m.removeprefix("Error:").strip() for m in messages) or str(error)
+        raise ModelError(f"could not parse {what}: {detail}") from error
+    return model
+
+
+def _symmetric_crba_check() -> bool:
+    """Whether this Pinocchio's ``crba`` fills both triangles of M (Pinocchio ≥ 4 does)."""
+    model = pin.buildSampleModelManipulator()
+    data = model.createData()
+    M = pin.crba(model, data, pin.neutral(model) + 0.3)
+    return bool(np.allclose(M, M.T))
+
+
+_CRBA_FULL: bool | None = None
+
+
+def _crba(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+    global _CRBA_FULL
+    if _CRBA_FULL is None:
+        _CRBA_FULL = _symmetric_crba_check()
+    M = pin.crba(model, data, q)
+    if not _CRBA_FULL:
+        M = np.triu(M) + np.triu(M, 1).T
+    return M
+
+
+class RobotModel:
+    """A fixed-base, fully actuated robot arm: a Pinocchio ``model`` and its ``data``.
+
+    Build one with `from_urdf` or `from_example`; every joint must be a single
+    actuated degree of freedom (revolute, continuous, prismatic or helical).
+    Floating-base and multi-DOF (planar, spherical) joints are refused with a
+    `ModelError`.
+
+    Arrays follow Pinocchio's joint order (``model.joints[1:]``): configurations
+    have size `nq`, velocities, accelerations, torques and errors size `nv`.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        name: str | None = None,
+        urdf_path: str | Path | None = None,
+        package_dirs: Sequence[str] = (),
+        reference_configuration: np.ndarray | None = None,
+        visual_model: Any = None,
+    ) -> None:
+        if not isinstance(model, pin.Model):
+            raise InvalidParameterError(
+                f"model must be a pinocchio.Model, got {type(model).__name__}"
+            )
+        _check_controllable(model, name or model.name)
+        self.model: pin.Model = model
+        self.data: pin.Data = model.createData()
+        self.name: str = name or model.name
+        self.urdf_path: Path | None = Path(urdf_path) if urdf_path is not None else None
+        self.package_dirs: tuple[str, ...] = tuple(package_dirs)
+        if reference_configuration is None:
+            reference_configuration = pin.neutral(model)
+        self.reference_configuration: np.ndarray = check.vector(
+            reference_configuration, model.nq, "reference_configuration"
+        )
+        # Geometry for meshcat (a pinocchio.GeometryModel), built lazily by dobc.viz.
+        self.visual_model = visual_model
+        self._locked_joints: tuple[str, ...] = ()
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | os.PathLike[str],
+        locked_joints: Sequence[str] = (),
+        *,
+        package_dirs: Sequence[str] = (),
+        reference_configuration: np.ndarray | None = None,
+    ) -> RobotModel:
+        """Load a fixed-base arm from a URDF file.
+
+        Parameters
+        ----------
+        path
+            The URDF file.
+        locked_joints
+            Names of joints to lock (removed from the model, held at the reference
+            configuration), e.g. a gripper's fingers.
+        package_dirs
+            Folders where ``package://`` mesh paths are resolved (visuals only).
+        reference_configuration
+            Configuration of the full model at which locked joints are held
+            (default: Pinocchio's neutral configuration).
+        """
+        p = Path(path)
+        if not p.is_file():
+            raise RobotFileNotFoundError(f"URDF file not found: {p}")
+        model = _parse_urdf(str(p), is_path=True)
+        return cls._assemble(model, p, package_dirs, locked_joints, reference_configuration)
+
+    @classmethod
+    def from_urdf_string(
+        cls, xml: str, locked_joints: Sequence[str] = (), *, name: str | None = None
+    ) -> RobotModel:
+        """Load a fixed-base arm from URDF text (no visual geometry)."""
+        if not isinstance(xml, str):
+            raise InvalidParameterError(f"xml must be a str, got {type(xml).__name__}")
+        model = _parse_urdf(xml, is_path=False)
+        robot = cls._assemble(model, None, (), locked_joints, None)
+        if name:
+            robot.name = name
+        return robot
+
+    @classmethod
+    def from_example(cls, name: str, locked_joints: Sequence[str] = ()) -> RobotModel:
+        """Load a robot of example-robot-data by name (``"ur5"``, ``"panda"``, ...).
+
+        Robots that example-robot-data mounts on a free-flyer (quadrupeds,
+        humanoids) are refused: dobc controls fixed-base arms.
+        """
+        from example_robot_data.robots_loader import ROBOTS
+
+        if name not in ROBOTS:
+            raise UnknownNameError(
+                f"unknown example robot {name!r}; known: {', '.join(sorted(ROBOTS))}"
+            )
+        loader_cls = ROBOTS[name]
+        if getattr(loader_cls, "free_flyer", False):
+            raise ModelError(
+                f"example robot {name!r} has a floating base (example-robot-data mounts it on"
+                " a free-flyer joint); dobc controls fixed-base arms only"
+            )
+        with _captured_stderr():
+            loader = loader_cls()
+        wrapper = loader.robot
+        robot = cls._assemble(
+            wrapper.model,
+            Path(loader.df_path),
+            [str(Path(loader.model_path).parent.parent)],
+            locked_joints,
+            np.asarray(wrapper.q0, dtype=float),
+            visual_model=wrapper.visual_model,
+        )
+        robot.name = name
+        return robot
+
+    @classmethod
+    def _assemble(
+        cls,
+        model: pin.Model,
+        urdf_path: Path | None,
+        package_dirs: Sequence[str],
+        locked_joints: Sequence[str],
+        reference_configuration: np.ndarray | None,
+        visual_model: Any = None,
+    ) -> RobotModel:
+        if isinstance(locked_joints, str):
+            locked_joints = [locked_joints]
+        qref = (
+            pin.neutral(model)
+            if reference_configuration is None
+            else check.vector(reference_configuration, model.nq, "reference_configuration")
+        )
+        locked = list(locked_joints)
+        if locked:
+            known = [n for n in list(model.names)[1:]]
+            check.names(locked, known, "joint to lock")
+            ids = [model.getJointId(n) for n in locked]
+            if visual_model is not None:
+                reduced, visual_model = pin.buildReducedModel(model, visual_model, ids, qref)
+            else:
+                reduced = pin.buildReducedModel(model, ids, qref)
+            keep = _kept_configuration(model, reduced, qref)
+            model, qref = reduced, keep
+        robot = cls(
+            model,
+            urdf_path=urdf_path,
+            package_dirs=package_dirs,
+            reference_configuration=qref,
+            visual_model=visual_model,
+        )
+        robot._locked_joints = tuple(locked)
+        return robot
+
+    # --------------------------------------------------------------- properties
+    @property
+    def nq(self) -> int:
+        """Size of a configuration q."""
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        """Number of degrees of freedom: size of v, a, τ and errors."""
+        return int(self.model.nv)
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Joint names in Pinocchio's order (``model.names[1:]``)."""
+        return list(self.model.names)[1:]
+
+    @property
+    def locked_joints(self) -> tuple[str, ...]:
+        """Joints removed from the original model, held at the reference configuration."""
+        return self._locked_joints
+
+    @property
+    def lower_position_limit(self) -> np.ndarray:
+        """Lower configuration limits [rad or m] (size nq)."""
+        return np.array(self.model.lowerPositionLimit, dtype=float)
+
+    @property
+    def upper_position_limit(self) -> np.ndarray:
+        """Upper configuration limits [rad or m] (size nq)."""
+        return np.array(self.model.upperPositionLimit, dtype=float)
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        """Velocity limits [rad/s or m/s] (size nv), as the URDF gives them (0 = unset)."""
+        return np.array(self.model.velocityLimit, dtype=float)
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Effort limits [N·m or N] (size nv), as the URDF gives them (0 = unset)."""
+        return np.array(self.model.effortLimit, dtype=float)
+
+    @property
+    def gravity_vector(self) -> np.ndarray:
+        """Gravity acceleration in the world frame [m/s²]."""
+        return np.array(self.model.gravity.linear, dtype=float)
+
+    def neutral(self) -> np.ndarray:
+        """Pinocchio's neutral configuration (size nq)."""
+        return np.array(pin.neutral(self.model))
+
+    def random_configuration(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        """A configuration drawn uniformly within the position limits (±π where unbounded)."""
+        rng = np.random.default_rng() if rng is None else rng
+        q = np.empty(self.nq)
+        for j in self.model.joints[1:]:
+            lo = self.model.lowerPositionLimit[j.idx_q : j.idx_q + j.nq]
+            hi = self.model.upperPositionLimit[j.idx_q : j.idx_q + j.nq]
+            if j.nq == 2:  # continuous joint: (cos θ, sin θ)
+                th = rng.uniform(-np.pi, np.pi)
+                q[j.idx_q : j.idx_q + 2] = (np.cos(th), np.sin(th))
+            else:
+                lo_, hi_ = float(lo[0]), float(hi[0])
+                if not (np.isfinite(lo_) and np.isfinite(hi_)) or hi_ <= lo_ or hi_ - lo_ > 1e3:
+                    lo_, hi_ = -np.pi, np.pi
+                q[j.idx_q] = rng.uniform(lo_, hi_)
+        return q
+
+    # ----------------------------------------------------------------- dynamics
+    def _q(self, q: object, name: str = "q") -> np.ndarray:
+        return check.vector(q, self.nq, name)
+
+    def _v(self, v: object, name: str = "v") -> np.ndarray:
+        return check.vector(v, self.nv, name)
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) [kg·m²], symmetric positive definite (CRBA)."""
+        return np.array(_crba(self.model, self.data, self._q(q)))
+
+    def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C(q, v) [kg·m²/s], the Christoffel form: Ṁ = C + Cᵀ."""
+        return np.array(pin.computeCoriolisMatrix(self.model, self.data, self._q(q), self._v(v)))
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """G(q) [N·m], generalized gravity."""
+        return np.array(pin.computeGeneralizedGravity(self.model, self.data, self._q(q)))
+
+    def mass_matrix_derivative(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Ṁ(q, v) = C + Cᵀ [kg·m²/s] (EQUATIONS §1: no finite differences)."""
+        C = self.coriolis_matrix(q, v)
+        return C + C.T
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """a = M⁻¹(τ − C v − G) [rad/s²] (ABA)."""
+        return np.array(pin.aba(self.model, self.data, self._q(q), self._v(v), self._v(tau, "tau")))
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """τ = M a + C v + G [N·m] (RNEA)."""
+        return np.array(pin.rnea(self.model, self.data, self._q(q), self._v(v), self._v(a, "a")))
+
+    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """½ vᵀ M v [J]."""
+        return float(pin.computeKineticEnergy(self.model, self.data, self._q(q), self._v(v)))
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        """Gravitational potential energy [J]."""
+        return float(pin.computePotentialEnergy(self.model, self.data, self._q(q)))
+
+    # ---------------------------------------------------------- configuration
+    def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+        """q1 ⊖ q0 (size nv): q1 − q0 for revolute joints, correct for continuous ones."""
+        return np.array(pin.difference(self.model, self._q(q0, "q0"), self._q(q1, "q1")))
+
+    def integrate(self, q: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        """q ⊕ dv: the configuration reached from q along the tangent vector dv."""
+        return np.array(pin.integrate(self.model, self._q(q), self._v(dv, "dv")))
+
+    # ----------------------------------------------------------- perturbation
+    def perturbed(
+        self,
+        *,
+        mass_scale: float | Sequence[float] = 1.0,
+        inertia_scale: float | Sequence[float] | None = None,
+        payload_kg: float = 0.0,
+        payload_frame: str | None = None,
+        payload_offset: Sequence[float] = (0.0, 0.0, 0.0),
+        name: str | None = None,
+    ) -> RobotModel:
+        """A copy with other inertial parameters: a "true plant" for a nominal model.
+
+        Parameters
+        ----------
+        mass_scale
+            Factor on every body's mass (scalar, or one per joint's body) [-].
+        inertia_scale
+            Factor on every body's rotational inertia about its centre of mass
+            (default: ``mass_scale``, a uniform change of density) [-].
+        payload_kg
+            A point mass [kg] fixed on ``payload_frame``.
+        payload_frame
+            Frame carrying the payload (default: the last link, the last body frame).
+        payload_offset
+            Position of the payload in that frame [m].
+        """
+        nb = self.model.njoints - 1
+        ms = check.gain(mass_scale, nb, "mass_scale")
+        iscale = ms if inertia_scale is None else check.gain(inertia_scale, nb, "inertia_scale")
+        payload = check.positive_scalar(payload_kg, "payload_kg", allow_zero=True)
+        offset = check.vector(payload_offset, 3, "payload_offset")
+        model = pin.Model(self.model)
+        for i in range(1, model.njoints):
+            Y = model.inertias[i]
+            model.inertias[i] = pin.Inertia(
+                Y.mass * ms[i - 1], Y.lever.copy(), Y.inertia * iscale[i - 1]
+            )
+        if payload > 0:
+            frame_name = payload_frame if payload_frame is not None else self.last_link_frame()
+            fid = self._frame_id(frame_name)
+            frame = model.frames[fid]
+            placement = frame.placement
+            point = placement.act(offset)
+            model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + pin.Inertia(
+                payload, point, np.zeros((3, 3))
+            )
+        elif payload_frame is not None:
+            self._frame_id(payload_frame)  # still refuse an unknown name
+        robot = RobotModel(
+            model,
+            name=name or f"{self.name} (perturbed)",
+            urdf_path=self.urdf_path,
+            package_dirs=self.package_dirs,
+            reference_configuration=self.reference_configuration,
+            visual_model=self.visual_model,
+        )
+        robot._locked_joints = self._locked_joints
+        return robot
+
+    def last_link_frame(self) -> str:
+        """Name of the last body frame of the model: the default payload frame."""
+        bodies = [f.name for f in self.model.frames if f.type == pin.FrameType.BODY]
+        return bodies[-1] if bodies else self.model.frames[-1].name
+
+    def _frame_id(self, name: str) -> int:
+        names = [f.name for f in self.model.frames]
+        check.names([name], names, "frame")
+        return int(self.model.getFrameId(name))
+
+    def total_mass(self) -> float:
+        """Sum of the bodies' masses [kg]."""
+        return float(sum(self.model.inertias[i].mass for i in range(1, self.model.njoints)))
+
+    def __repr__(self) -> str:
+        return f"RobotModel({self.name!r}, nq={self.nq}, nv={self.nv})"
+
+
+def _kept_configuration(full: pin.Model, reduced: pin.Model, qref: np.ndarray) -> np.ndarray:
+    """The reduced model's part of a full configuration."""
+    q = np.empty(reduced.nq)
+    for j, n in zip(reduced.joints[1:], list(reduced.names)[1:], strict=True):
+        jf = full.joints[full.getJointId(n)]
+        q[j.idx_q : j.idx_q + j.nq] = qref[jf.idx_q : jf.idx_q + jf.nq]
+    return q
+
+
+def _check_controllable(model: pin.Model, name: str) -> None:
+    if model.njoints < 2 or model.nv == 0:
+        raise ModelError(f"robot {name!r} has no joints to control")
+    for jname, joint in zip(list(model.names)[1:], model.joints[1:], strict=True):
+        kind = joint.shortname()
+        if kind == "JointModelFreeFlyer":
+            raise ModelError(
+                f"robot {name!r} has a floating base (joint {jname!r} is a free-flyer);"
+                " dobc controls fixed-base arms only"
+            )
+        if kind not in _ACTUATED_JOINTS:
+            raise ModelError(
+                f"robot {name!r} is under-actuated for dobc: joint {jname!r} is {kind}"
+                f" with {joint.nv} degrees of freedom; every joint must be one actuated DOF"
+                " (revolute, continuous, prismatic)"
+            )
