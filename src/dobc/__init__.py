@@ -1,6 +1,6 @@
 """dobc: disturbance-observer-based tracking control for robot arms, on Pinocchio."""
 
-from . import trajectories, two_link
+from . import friction, trajectories, two_link
 from .controllers import Controller, PaperDOBController
 from .errors import (
     DimensionError,
@@ -12,7 +12,10 @@ from .errors import (
     UnknownNameError,
 )
 from .observers import Observer, PaperObserver, TorqueNDOB
+from .plant import Plant, StepTorque
+from .results import Result
 from .robot import RobotModel, example_robot_names
+from .simulate import simulate
 
 __version__ = "0.1.0"
 
@@ -25,13 +28,18 @@ __all__ = [
     "Observer",
     "PaperDOBController",
     "PaperObserver",
+    "Plant",
+    "Result",
     "RobotFileNotFoundError",
     "RobotModel",
     "SimulationError",
+    "StepTorque",
     "TorqueNDOB",
     "UnknownNameError",
     "__version__",
     "example_robot_names",
+    "friction",
+    "simulate",
     "trajectories",
     "two_link",
 ]

@@ -11,7 +11,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from .errors import DOBCError
+from .errors import DOBCError, InvalidParameterError
 
 __all__ = ["main"]
 
@@ -33,6 +33,25 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    import time
+
+    from . import _io, paper
+
+    periods = tuple(args.periods) if args.periods else paper.DEFAULT_PERIODS
+    for dt in periods:
+        if not dt > 0:
+            raise InvalidParameterError(f"--periods must be > 0 [s], got {dt:g}")
+    out = _io.output_dir(args.out)  # fail before running, not after
+    start = time.perf_counter()
+    exp = paper.run(periods, progress=(lambda msg: print(f"  {msg}", file=sys.stderr)))
+    files = paper.write(exp, out)
+    print(f"wrote {len(files)} files to {out} in {time.perf_counter() - start:.1f} s:")
+    for f in files:
+        print(f"  {f.name}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dobc", description="Disturbance-observer-based tracking control on Pinocchio."
@@ -41,6 +60,21 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="one step of the paper's controller on the two-link arm")
     demo.set_defaults(func=_cmd_demo)
+    rep = sub.add_parser(
+        "reproduce",
+        help="the paper's experiment: figures, report.md and metrics.json",
+        description="Reproduce the paper's two-link experiment (nominal case, true plant,"
+        " the ablation without observer, and sampled control at several periods).",
+    )
+    rep.add_argument("--out", required=True, help="output folder (created if missing)")
+    rep.add_argument(
+        "--periods",
+        type=float,
+        nargs="+",
+        metavar="DT",
+        help="control periods of the sampled runs [s] (default: 2e-3 1e-3 5e-4 2e-4 1e-4)",
+    )
+    rep.set_defaults(func=_cmd_reproduce)
     return parser
 
 

@@ -1,0 +1,124 @@
+"""Joint friction for the true plant (EQUATIONS §5): the paper's (50), (53), (54).
+
+Friction enters the true plant only, as part of w in τ = M a + C v + G + w: a positive
+friction torque opposes a positive velocity.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Literal
+
+import numpy as np
+
+from . import _validation as check
+from .errors import InvalidParameterError
+
+__all__ = [
+    "PAPER_COULOMB",
+    "PAPER_VISCOUS",
+    "CoulombViscous",
+    "Friction",
+    "KarnoppRevised",
+]
+
+#: The paper's Coulomb coefficients c₁ [N·m] for joints 1, 2 (51).
+PAPER_COULOMB = np.array([0.00941, 0.0176])
+#: The paper's viscous coefficients c₂ [N·m·s/rad] for joints 1, 2 (52).
+PAPER_VISCOUS = np.array([0.00156, 0.0088])
+
+
+class Friction(ABC):
+    """A per-joint friction torque w_f(v, T) [N·m]."""
+
+    #: Whether the torque depends on the stick torque T (then the plant supplies it).
+    needs_stick_torque: bool = False
+
+    def __init__(self, coulomb: np.ndarray | float, viscous: np.ndarray | float) -> None:
+        self.coulomb = np.atleast_1d(np.asarray(coulomb, dtype=float))
+        self.viscous = np.atleast_1d(np.asarray(viscous, dtype=float))
+        if self.coulomb.ndim != 1 or self.viscous.shape != self.coulomb.shape:
+            raise InvalidParameterError(
+                f"coulomb and viscous must be per-joint vectors of one size, got shapes"
+                f" {self.coulomb.shape} and {self.viscous.shape}"
+            )
+        for name, arr in (("coulomb", self.coulomb), ("viscous", self.viscous)):
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise InvalidParameterError(f"{name} must be finite and >= 0, got {arr}")
+
+    @property
+    def nv(self) -> int:
+        """Number of joints this friction model is for."""
+        return int(self.coulomb.shape[0])
+
+    def sliding(self, v: np.ndarray) -> np.ndarray:
+        """d(q̇) = c₁ sign(q̇) + c₂ q̇ [N·m] (paper (50))."""
+        return self.coulomb * np.sign(v) + self.viscous * v
+
+    @abstractmethod
+    def torque(self, v: np.ndarray, stick_torque: np.ndarray | None = None) -> np.ndarray:
+        """Friction torque [N·m] at joint velocity v [rad/s]."""
+
+
+class CoulombViscous(Friction):
+    """The plain model (50): c₁ sign(q̇) + c₂ q̇, discontinuous at q̇ = 0."""
+
+    def torque(self, v: np.ndarray, stick_torque: np.ndarray | None = None) -> np.ndarray:
+        return self.sliding(v)
+
+
+class KarnoppRevised(Friction):
+    """The paper's revised Karnopp model (53)–(54), per joint:
+
+        d_r = d + (T_r − d) exp(−(q̇ / l)²),    T_r = clip(T, −K, K)
+
+    Within a band of width ``l`` [rad/s] around zero velocity, friction equals the
+    stick torque T clipped to the static friction level K: it balances what would
+    start the joint moving, up to K. Away from zero velocity it is (50).
+
+    Parameters
+    ----------
+    coulomb, viscous
+        c₁ [N·m] and c₂ [N·m·s/rad] per joint (default: the paper's (51), (52)).
+    band
+        l [rad/s]; the paper's 0.001.
+    static_level
+        K [N·m] per joint (or scalar). The paper leaves it unstated; the default is the
+        Coulomb level c₁, i.e. static and kinetic friction are equal.
+    stick_torque
+        Which torque T the stuck joint balances. ``"net"`` (default): the torque that
+        would accelerate the joint if friction were absent, τ − (C v + G + external)
+        of the true plant, joint by joint — what friction must cancel to keep the
+        joint at rest. ``"applied"``: the applied torque τ, the paper's wording; with
+        gravity on the joint it keeps a joint "stuck" against a torque it does not see.
+    """
+
+    needs_stick_torque = True
+
+    def __init__(
+        self,
+        coulomb: np.ndarray | float = PAPER_COULOMB,
+        viscous: np.ndarray | float = PAPER_VISCOUS,
+        *,
+        band: float = 1e-3,
+        static_level: np.ndarray | float | None = None,
+        stick_torque: Literal["net", "applied"] = "net",
+    ) -> None:
+        super().__init__(coulomb, viscous)
+        self.band = check.positive_scalar(band, "band")
+        K = self.coulomb if static_level is None else static_level
+        self.static_level = check.gain(K, self.nv, "static_level", strictly_positive=False)
+        if stick_torque not in ("net", "applied"):
+            raise InvalidParameterError(
+                f"stick_torque must be 'net' or 'applied', got {stick_torque!r}"
+            )
+        self.stick_torque: Literal["net", "applied"] = stick_torque
+
+    def torque(self, v: np.ndarray, stick_torque: np.ndarray | None = None) -> np.ndarray:
+        d = self.sliding(v)
+        if stick_torque is None:
+            raise InvalidParameterError(
+                "KarnoppRevised.torque needs stick_torque (the torque T the stuck joint balances)"
+            )
+        T_r = np.clip(stick_torque, -self.static_level, self.static_level)  # paper (54)
+        return d + (T_r - d) * np.exp(-((v / self.band) ** 2))  # paper (53)

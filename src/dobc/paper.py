@@ -1,0 +1,230 @@
+"""The paper's experiment end to end (EQUATIONS §4–5): `dobc reproduce`.
+
+Nominal case and true plant with the paper's gains, friction and reference over
+t ∈ [0, 3] s in continuous mode; the ablation (the same two runs with d̂ forced to
+zero); and the true plant in sampled mode at 1 kHz and finer control periods.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import _io, plots
+from . import two_link as tl
+from .controllers import PaperDOBController
+from .friction import KarnoppRevised
+from .plant import Plant
+from .results import Result
+from .robot import RobotModel
+from .simulate import simulate
+
+__all__ = ["DEFAULT_PERIODS", "PaperExperiment", "run", "write"]
+
+#: Control periods [s] of the sampled runs: 2 ms down to 0.1 ms.
+DEFAULT_PERIODS: tuple[float, ...] = (2e-3, 1e-3, 5e-4, 2e-4, 1e-4)
+
+Progress = Callable[[str], None]
+
+
+@dataclass
+class PaperExperiment:
+    """The runs of the reproduction, by name, and the sampled runs by control period [s]."""
+
+    runs: dict[str, Result]
+    sampled: dict[float, Result]
+    gains: tl.PaperGains = field(default_factory=tl.PaperGains)
+
+    def metrics(self) -> dict:
+        """The ``metrics.json`` content (schema of the reproduction issue)."""
+        out: dict = {name: r.metrics() for name, r in self.runs.items()}
+        out["sampled"] = {_period_key(dt): r.metrics() for dt, r in self.sampled.items()}
+        return out
+
+
+def _period_key(dt: float) -> str:
+    return f"{dt:g}"
+
+
+def run(
+    periods: Sequence[float] = DEFAULT_PERIODS,
+    *,
+    rtol: float = 1e-8,
+    atol: float = 1e-10,
+    progress: Progress | None = None,
+) -> PaperExperiment:
+    """Run the paper's experiment; ``progress`` receives a line per finished run."""
+    say = progress or (lambda _msg: None)
+    gains = tl.PAPER_GAINS
+    nominal = RobotModel.from_urdf(tl.urdf_path("nominal"))
+    true = RobotModel.from_urdf(tl.urdf_path("true"))
+    reference = tl.paper_reference()
+    plants = {
+        "nominal": Plant(nominal, friction=KarnoppRevised()),
+        "true_plant": Plant(true, friction=KarnoppRevised()),
+    }
+    runs: dict[str, Result] = {}
+    for observer in (True, False):
+        for name, plant in plants.items():
+            ctrl = PaperDOBController(nominal, gains.mu, gains.psi, observer=observer)
+            key = name if observer else f"{name}_no_observer"
+            runs[key] = simulate(
+                plant, ctrl, reference, tl.PAPER_DURATION, mode="continuous", rtol=rtol, atol=atol
+            )
+            say(f"{key}: continuous, rms error {np.round(runs[key].metrics()['rms_error'], 5)} rad")
+    sampled: dict[float, Result] = {}
+    for dt in periods:
+        ctrl = PaperDOBController(nominal, gains.mu, gains.psi)
+        r = simulate(
+            plants["true_plant"], ctrl, reference, tl.PAPER_DURATION, mode="sampled", dt=dt
+        )
+        sampled[float(dt)] = r
+        say(f"true_plant sampled at {dt:g} s: " + (r.reason if r.diverged else "ran to the end"))
+    return PaperExperiment(runs, sampled, gains)
+
+
+def write(exp: PaperExperiment, out: str | os.PathLike[str]) -> list[Path]:
+    """Write the figures (PNG), ``report.md`` and ``metrics.json`` into ``out``."""
+    out_dir = _io.output_dir(out)
+    # compute everything first, so a failure leaves nothing half-written
+    metrics = exp.metrics()
+    report = report_text(exp)
+    figures = {
+        "fig1_nominal.png": plots.tracking(
+            exp.runs["nominal"], title="Fig. 1: desired and real position (nominal case)"
+        ),
+        "fig2_true_plant.png": plots.tracking(
+            exp.runs["true_plant"], title="Fig. 2: desired and real position (the true plant)"
+        ),
+        "tracking_error.png": plots.tracking_error(
+            {
+                "nominal": exp.runs["nominal"],
+                "true plant": exp.runs["true_plant"],
+                "true plant, d̂ = 0": exp.runs["true_plant_no_observer"],
+            },
+            title="Tracking error, continuous mode",
+        ),
+        "disturbance_true_plant.png": plots.disturbance(
+            exp.runs["true_plant"], title="True lumped disturbance d and estimate d̂ (true plant)"
+        ),
+        "sampled_error.png": plots.tracking_error(
+            {f"dt = {dt:g} s": r for dt, r in exp.sampled.items()},
+            title="True plant, sampled control: |E| by control period",
+            log=True,
+        ),
+    }
+    written = [plots.save(fig, out_dir / name) for name, fig in figures.items()]
+    written.append(_io.write_json(out_dir / "metrics.json", metrics))
+    written.append(_io.write_text(out_dir / "report.md", report))
+    return written
+
+
+def report_text(exp: PaperExperiment) -> str:
+    """``report.md``: what the observer contributes at the paper's gains, and why; what the
+    sampled runs show. Every figure in it is computed from the runs."""
+    g = exp.gains
+    m = {k: r.metrics() for k, r in exp.runs.items()}
+    tp, tp0 = m["true_plant"], m["true_plant_no_observer"]
+    d_max = max(tp["max_abs_d"])
+    dhat_max = max(tp["max_abs_dhat"])
+    rms, rms0 = np.array(tp["rms_error"]), np.array(tp0["rms_error"])
+    rel_change = np.abs(rms - rms0) / np.maximum(rms0, 1e-300)
+    tau_obs_h = 1.0 / g.beta / 3600.0
+    nominal = RobotModel.from_urdf(tl.urdf_path("nominal"))
+    # closed-loop modes of the undamped error dynamics: K_p x = ω² M_n x at q_d(0)
+    M0 = nominal.mass_matrix(tl.paper_reference()(0.0).q)
+    omega = np.sort(np.sqrt(np.linalg.eigvals(np.linalg.solve(M0, g.kp * np.eye(2))).real))
+
+    lines = [
+        "# The paper's experiment, reproduced",
+        "",
+        "Two-link arm, point masses; nominal m₁ = 0.4, m₂ = 0.6 kg, l₁ = 1, l₂ = 1.4 m; true",
+        "plant m₁ = 0.6, m₂ = 0.8 kg, l₁ = 1.6 m; revised Karnopp friction (53)–(54) with the",
+        "paper's c₁, c₂ and l = 0.001 rad/s, K = c₁, stick torque T = the net torque on the joint;",
+        f"gains K_p = {g.kp:g}, μ = {g.mu:g}, ψ = {g.psi:g}; reference of the paper over 0–3 s.",
+        "Continuous mode: scipy `solve_ivp` (RK45, rtol 1e-8, atol 1e-10).",
+        "",
+        "## Results (continuous mode)",
+        "",
+        "| run | rms error [rad] | max error [rad] | max error, last second [rad] |"
+        " max abs d [N·m] | max abs d̂ [N·m] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, mm in m.items():
+        lines.append(
+            f"| {name} | {_fmt(mm['rms_error'])} | {_fmt(mm['max_error'])} |"
+            f" {_fmt(mm['max_error_last_second'])} | {_fmt(mm['max_abs_d'])} |"
+            f" {_fmt(mm['max_abs_dhat'])} |"
+        )
+    lines += [
+        "",
+        "Figures: `fig1_nominal.png` and `fig2_true_plant.png` (the paper's Figs. 1 and 2),",
+        "`tracking_error.png`, `disturbance_true_plant.png`, `sampled_error.png`.",
+        "",
+        "## What the observer contributes at the paper's gains: nothing measurable",
+        "",
+        f"On the true plant the lumped disturbance reaches {d_max:.3g} N·m, while the estimate"
+        f" d̂ never exceeds {dhat_max:.3g} N·m. Removing the observer (d̂ ≡ 0) changes the rms"
+        f" tracking error by at most {100 * rel_change.max():.2g} % of its value.",
+        "",
+        "Why: the observer is a first-order lag of d with bandwidth β = ψ / (μ(μ+1))"
+        f" = {g.beta:.3g} 1/s (EQUATIONS §3), a time constant of {tau_obs_h:.3g} hours. In 3 s"
+        " it can follow nothing; its only other path, μ⁻¹ψ E in (8), is a weak integral action"
+        f" of gain {g.psi / g.mu:.3g}. The tracking the paper's Figs. 1–2 show comes from the"
+        f" high proportional gain K_p = {g.kp:g}: the error is about d / K_p"
+        f" (≈ {d_max / g.kp:.3g} rad here), and with no damping it oscillates in the"
+        f" modes of K_p against M_n, ω ≈ {_fmt(omega, 3)} rad/s at q_d(0), without"
+        " decaying. A faster observer needs a different gain design (β chosen directly,"
+        " `PaperDOBController.from_bandwidth`) and, to be useful, damping"
+        " (`DampedDOBController`).",
+        "",
+        "## Sampled control (true plant, zero-order hold, RK4 plant)",
+        "",
+        "| control period [s] | outcome | rms error [rad] | max error, last second [rad] |",
+        "|---|---|---|---|",
+    ]
+    cont_last = max(tp["max_error_last_second"])
+    tracking_periods = []
+    for dt, r in sorted(exp.sampled.items(), reverse=True):
+        mm = r.metrics()
+        outcome = f"diverged, {r.reason}" if r.diverged else "ran to the end"
+        if not r.diverged and max(mm["max_error_last_second"]) <= 1.5 * cont_last:
+            tracking_periods.append(dt)
+        lines.append(
+            f"| {dt:g} | {outcome} | {_fmt(mm['rms_error'])} |"
+            f" {_fmt(mm['max_error_last_second'])} |"
+        )
+    diverged = [dt for dt, r in exp.sampled.items() if r.diverged]
+    lines += [""]
+    if tracking_periods:
+        lines.append(
+            f"The paper's law still tracks (no divergence, last-second error within 1.5× the"
+            f" continuous run's {cont_last:.3g} rad) at control periods ≤"
+            f" {max(tracking_periods):g} s."
+        )
+    else:
+        lines.append(
+            "At none of the sampled periods does the paper's law track as in continuous time."
+        )
+    if diverged:
+        lines.append(
+            f"It diverges at {', '.join(f'{dt:g}' for dt in sorted(diverged, reverse=True))} s."
+        )
+    lines += [
+        "",
+        "Why: the law has no damping, so its error dynamics M Ë + C Ė + K_p E = −E_d conserve"
+        " energy (EQUATIONS §6). A zero-order hold delays the torque by about half a period,"
+        " which acts as negative damping: an undamped mode of frequency ω grows at roughly"
+        f" ω² dt / 4 per second — for ω ≈ {omega.max():.3g} rad/s,"
+        f" {omega.max() ** 2 * 1e-3 / 4:.2g} 1/s at 1 kHz. A real 1 kHz loop needs the damped law.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _fmt(values: Sequence[float] | np.ndarray, digits: int = 3) -> str:
+    return ", ".join(f"{v:.{digits}g}" for v in values)

@@ -1,0 +1,167 @@
+"""`Plant`: the true plant a simulation integrates (EQUATIONS §1).
+
+    τ = M(q) a + C(q, v) v + G(q) + w(q, v, t),    w = friction + external torque
+
+M, C, G are the true model's (a `RobotModel`, typically a perturbed copy of the
+controller's nominal one); the controller never sees them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Literal
+
+import numpy as np
+import pinocchio as pin
+
+from . import _validation as check
+from .errors import InvalidParameterError
+from .friction import Friction
+from .robot import RobotModel
+
+__all__ = ["ExternalTorque", "Plant", "StepTorque"]
+
+ExternalTorque = Callable[[float], np.ndarray]
+
+
+class StepTorque:
+    """An external torque that steps from 0 to ``value`` [N·m] at ``time`` [s]."""
+
+    def __init__(self, value: np.ndarray, time: float = 0.0) -> None:
+        self.value = np.asarray(value, dtype=float)
+        if self.value.ndim != 1 or not np.all(np.isfinite(self.value)):
+            raise InvalidParameterError(
+                f"external torque value must be a finite vector, got {value!r}"
+            )
+        self.time = float(time)
+        self._zero = np.zeros_like(self.value)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.value if t >= self.time else self._zero
+
+    def __repr__(self) -> str:
+        return f"StepTorque({self.value.tolist()}, time={self.time})"
+
+
+class Plant:
+    """The true plant: a robot model, friction, an external torque, limits and noise.
+
+    Parameters
+    ----------
+    robot
+        The true dynamics (M, C, G).
+    friction
+        A `dobc.friction.Friction` (one entry per joint), or None.
+    external_torque
+        w_ext(t) [N·m]: a callable of time, a constant vector, or None.
+    torque_limit
+        Saturation of the applied torque: None (none), ``"urdf"`` (the URDF's effort
+        limits; joints without one are not limited), or a scalar / per-joint vector [N·m].
+    sensor_noise
+        Standard deviations (σ_q [rad], σ_v [rad/s]) of white measurement noise on what
+        the controller sees in sampled mode, or None.
+    seed
+        Seed of the noise generator.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        *,
+        friction: Friction | None = None,
+        external_torque: ExternalTorque | np.ndarray | None = None,
+        torque_limit: Literal["urdf"] | float | np.ndarray | None = None,
+        sensor_noise: tuple[float, float] | None = None,
+        seed: int | None = None,
+    ) -> None:
+        if not isinstance(robot, RobotModel):
+            raise InvalidParameterError(f"robot must be a RobotModel, got {type(robot).__name__}")
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.nq, self.nv = robot.nq, robot.nv
+        if friction is not None and friction.nv != self.nv:
+            raise InvalidParameterError(
+                f"friction is for {friction.nv} joints but robot {robot.name!r} has nv = {self.nv}"
+            )
+        self.friction = friction
+        self._zero = np.zeros(self.nv)
+        if external_torque is None:
+            self.external_torque: ExternalTorque | None = None
+        elif callable(external_torque):
+            self.external_torque = external_torque
+        else:
+            const = check.vector(external_torque, self.nv, "external_torque")
+            self.external_torque = lambda t: const
+        self.torque_limit = _torque_limit(torque_limit, robot)
+        if sensor_noise is None:
+            self.sensor_noise: tuple[float, float] | None = None
+        else:
+            sq, sv = (float(s) for s in sensor_noise)
+            if not (np.isfinite(sq) and np.isfinite(sv)) or sq < 0 or sv < 0:
+                raise InvalidParameterError(
+                    f"sensor_noise must be two standard deviations >= 0, got {sensor_noise}"
+                )
+            self.sensor_noise = (sq, sv)
+        self.seed = seed
+
+    # ------------------------------------------------------------------
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        """The torque actually applied: ``tau`` clipped at the torque limits [N·m]."""
+        if self.torque_limit is None:
+            return tau
+        return np.clip(tau, -self.torque_limit, self.torque_limit)
+
+    def external(self, t: float) -> np.ndarray:
+        """The external torque at t [N·m] (part of w)."""
+        if self.external_torque is None:
+            return self._zero
+        return np.asarray(self.external_torque(t), dtype=float)
+
+    def disturbance(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """w(q, v, t): friction plus external torque [N·m] at the applied torque ``tau``."""
+        w_ext = self.external(t)
+        if self.friction is None:
+            return w_ext
+        if self.friction.needs_stick_torque:
+            if getattr(self.friction, "stick_torque", "net") == "applied":
+                stick = tau
+            else:  # what would accelerate the joint without friction
+                nle = pin.nonLinearEffects(self.model, self.data, q, v)
+                stick = tau - nle - w_ext
+            return w_ext + self.friction.torque(v, stick)
+        return w_ext + self.friction.torque(v)
+
+    def acceleration(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """a = M⁻¹(τ − C v − G − w) [rad/s²] of the true plant (ABA)."""
+        w = self.disturbance(t, q, v, tau)
+        return pin.aba(self.model, self.data, q, v, tau - w)
+
+    def energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """Kinetic plus potential energy of the true plant [J]."""
+        return float(
+            pin.computeKineticEnergy(self.model, self.data, q, v)
+            + pin.computePotentialEnergy(self.model, self.data, q)
+        )
+
+    def __repr__(self) -> str:
+        friction = type(self.friction).__name__ if self.friction else None
+        return (
+            f"Plant({self.robot.name!r}, friction={friction},"
+            f" external={'yes' if self.external_torque else 'no'},"
+            f" torque_limit={'yes' if self.torque_limit is not None else 'no'})"
+        )
+
+
+def _torque_limit(value: object, robot: RobotModel) -> np.ndarray | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if value != "urdf":
+            raise InvalidParameterError(
+                f"torque_limit must be None, 'urdf', or numbers [N·m], got {value!r}"
+            )
+        lim = robot.effort_limit.copy()
+        lim[(lim <= 0) | ~np.isfinite(lim)] = np.inf  # 0 means "unset" in URDF
+        return lim
+    return check.gain(value, robot.nv, "torque_limit")

@@ -1,0 +1,187 @@
+"""`Result`: what a simulation recorded, its metrics, and saving/loading (npz)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InvalidParameterError, RobotFileNotFoundError
+
+__all__ = ["FORMAT_VERSION", "Result"]
+
+#: Version of the npz layout written by `Result.save`.
+FORMAT_VERSION = 1
+_MAGIC = "dobc.Result"
+
+_ARRAYS = ("t", "q", "v", "q_d", "v_d", "E", "tau", "d", "dhat")
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """A simulation's time series, one row per recorded instant.
+
+    Attributes
+    ----------
+    t : (N,) [s]
+    q, q_d : (N, nq) measured-true and desired configurations [rad]
+    v, v_d : (N, nv) true and desired velocities [rad/s]
+    E : (N, nv) tracking error q_d ⊖ q [rad]
+    tau : (N, nv) applied torque [N·m]
+    d : (N, nv) the true lumped disturbance of EQUATIONS §1,
+        d = τ − M_n a − C_n v − G_n along the run [N·m]
+    dhat : (N, nv) the controller's estimate d̂ [N·m]
+    diverged : whether the run stopped early because the state blew up
+    reason : why it stopped early ("" when it ran to the end)
+    info : free-form description (robot, controller, mode, dt, ...)
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    q_d: np.ndarray
+    v_d: np.ndarray
+    E: np.ndarray
+    tau: np.ndarray
+    d: np.ndarray
+    dhat: np.ndarray
+    diverged: bool = False
+    reason: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = self.t.shape[0]
+        for name in _ARRAYS[1:]:
+            arr = getattr(self, name)
+            if arr.ndim != 2 or arr.shape[0] != n:
+                raise InvalidParameterError(
+                    f"Result.{name} must have shape ({n}, ·), got {arr.shape}"
+                )
+
+    # ------------------------------------------------------------------
+    @property
+    def duration(self) -> float:
+        """Time span recorded [s]."""
+        return float(self.t[-1] - self.t[0]) if self.t.size else 0.0
+
+    @property
+    def nv(self) -> int:
+        """Number of joints."""
+        return int(self.E.shape[1])
+
+    def window(self, t_start: float, t_end: float | None = None) -> np.ndarray:
+        """Boolean mask of the samples with t_start ≤ t ≤ t_end."""
+        end = self.t[-1] if t_end is None and self.t.size else t_end
+        return (self.t >= t_start) & (self.t <= end)
+
+    def metrics(self, last: float = 1.0) -> dict[str, list[float]]:
+        """Per-joint figures of merit.
+
+        rms_error, max_error [rad]; max_error_last_second: max |E| over the last
+        ``last`` seconds [rad]; rms_torque [N·m]; max_abs_d, max_abs_dhat [N·m].
+        """
+        if self.t.size == 0:
+            nan = [float("nan")] * self.nv
+            keys = ("rms_error", "max_error", "max_error_last_second")
+            keys += ("rms_torque", "max_abs_d", "max_abs_dhat")
+            return {k: list(nan) for k in keys}
+        tail = self.t >= self.t[-1] - last
+        absE = np.abs(self.E)
+        return {
+            "rms_error": _rms(self.E).tolist(),
+            "max_error": absE.max(axis=0).tolist(),
+            "max_error_last_second": absE[tail].max(axis=0).tolist(),
+            "rms_torque": _rms(self.tau).tolist(),
+            "max_abs_d": np.abs(self.d).max(axis=0).tolist(),
+            "max_abs_dhat": np.abs(self.dhat).max(axis=0).tolist(),
+        }
+
+    def summary(self) -> dict[str, float | bool]:
+        """Figures over all joints and samples: rms_error, max_error [rad],
+        rms_torque [N·m], diverged."""
+        if self.t.size == 0:
+            return {
+                "rms_error": np.nan,
+                "max_error": np.nan,
+                "rms_torque": np.nan,
+                "diverged": True,
+            }
+        return {
+            "rms_error": float(np.sqrt(np.mean(self.E**2))),
+            "max_error": float(np.abs(self.E).max()),
+            "rms_torque": float(np.sqrt(np.mean(self.tau**2))),
+            "diverged": bool(self.diverged),
+        }
+
+    # ------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write to ``path`` (npz, no pickles), whole or not at all."""
+        p = Path(path)
+        import json
+
+        payload = {name: getattr(self, name) for name in _ARRAYS}
+        payload["_magic"] = np.array(_MAGIC)
+        payload["_version"] = np.array(FORMAT_VERSION)
+        payload["diverged"] = np.array(self.diverged)
+        payload["reason"] = np.array(self.reason)
+        payload["info"] = np.array(json.dumps(self.info, default=str))
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez_compressed(fh, **payload)  # type: ignore[arg-type]
+            os.replace(tmp, p)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return p
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Result:
+        """Read a file written by `save`; refuse anything else."""
+        import json
+        import zipfile
+
+        p = Path(path)
+        if not p.is_file():
+            raise RobotFileNotFoundError(f"result file not found: {p}")
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                if "_magic" not in z or str(z["_magic"]) != _MAGIC:
+                    raise InvalidParameterError(f"{p} is not a dobc Result file")
+                version = int(z["_version"])
+                if version != FORMAT_VERSION:
+                    raise InvalidParameterError(
+                        f"{p} has Result format version {version}; this dobc reads"
+                        f" version {FORMAT_VERSION}"
+                    )
+                arrays = {name: np.array(z[name]) for name in _ARRAYS}
+                return cls(
+                    **arrays,
+                    diverged=bool(z["diverged"]),
+                    reason=str(z["reason"]),
+                    info=json.loads(str(z["info"])),
+                )
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            if isinstance(exc, InvalidParameterError):
+                raise
+            raise InvalidParameterError(f"{p} is not a readable dobc Result file: {exc}") from exc
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Result):
+            return NotImplemented
+        return all(
+            np.array_equal(getattr(self, f.name), getattr(other, f.name))
+            if f.name in _ARRAYS
+            else getattr(self, f.name) == getattr(other, f.name)
+            for f in fields(self)
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(x**2, axis=0))
