@@ -47,6 +47,25 @@ def gain(value: object, size: int, name: str, *, strictly_positive: bool = True)
     return arr
 
 
+def per_joint(value: object, size: int, name: str) -> np.ndarray:
+    """A scalar or per-joint vector of any finite values, as a vector of ``size``."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(
+            f"{name} must be a number or {size} numbers, got {value!r}"
+        ) from exc
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    elif arr.ndim != 1 or arr.shape[0] != size:
+        raise DimensionError(
+            f"{name} must be a scalar or have size {size} (one per joint), got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError(f"{name} must be finite, got {arr}")
+    return arr
+
+
 def positive_scalar(value: object, name: str, *, allow_zero: bool = False) -> float:
     """A finite positive float, or a clear error naming ``name``."""
     try:

@@ -250,6 +250,11 @@ class RobotModel:
         if locked:
             known = [n for n in list(model.names)[1:]]
             check.names(locked, known, "joint to lock")
+            twice = sorted({n for n in locked if locked.count(n) > 1})
+            if twice:
+                raise InvalidParameterError(
+                    f"locked_joints names {', '.join(map(repr, twice))} more than once"
+                )
             ids = [model.getJointId(n) for n in locked]
             if visual_model is not None:
                 reduced, visual_model = pin.buildReducedModel(model, visual_model, ids, qref)
@@ -425,6 +430,11 @@ class RobotModel:
             frame_name = payload_frame if payload_frame is not None else self.last_link_frame()
             fid = self._frame_id(frame_name)
             frame = model.frames[fid]
+            if frame.parentJoint == 0:
+                raise ModelError(
+                    f"payload_frame {frame_name!r} is fixed to the world: a payload there"
+                    " would change nothing; choose a frame on a moving link"
+                )
             placement = frame.placement
             point = placement.act(offset)
             model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + pin.Inertia(

@@ -96,9 +96,7 @@ class Sinusoid(Trajectory):
         super().__init__(np.asarray(center, dtype=float), nv, robot)
         self.amplitude = check.gain(amplitude, nv, "amplitude", strictly_positive=False)
         self.frequency_hz = check.gain(frequency_hz, nv, "frequency_hz", strictly_positive=False)
-        self.phase = np.broadcast_to(np.asarray(phase, dtype=float), (nv,)).copy()
-        if not np.all(np.isfinite(self.phase)):
-            raise InvalidParameterError(f"phase must be finite, got {self.phase}")
+        self.phase = check.per_joint(phase, nv, "phase")
         self._w = 2 * np.pi * self.frequency_hz
 
     def offset(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,99 @@
+"""`dobc reproduce`: the paper's experiment end to end, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+KEYS = {
+    "rms_error",
+    "max_error",
+    "max_error_last_second",
+    "rms_torque",
+    "max_abs_d",
+    "max_abs_dhat",
+}
+FILES = [
+    "fig1_nominal.png",
+    "fig2_true_plant.png",
+    "tracking_error.png",
+    "disturbance_true_plant.png",
+    "sampled_error.png",
+    "metrics.json",
+    "report.md",
+]
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "dobc", "reproduce", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return out, proc
+
+
+@pytest.mark.slow
+def test_reproduce_writes_every_file(reproduced):
+    out, proc = reproduced
+    for name in FILES:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]  # no temporaries left
+    assert "wrote 7 files" in proc.stdout
+    for name in FILES[:5]:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_metrics_json_follows_the_schema(reproduced):
+    out, _ = reproduced
+    m = json.loads((out / "metrics.json").read_text())
+    runs = ["nominal", "true_plant", "nominal_no_observer", "true_plant_no_observer"]
+    assert set(m) == {*runs, "sampled"}
+    for name in runs:
+        assert set(m[name]) == KEYS
+        assert all(len(v) == 2 for v in m[name].values())
+    assert set(m["sampled"]) == {"0.002", "0.001", "0.0005", "0.0002", "0.0001"}
+    for mm in m["sampled"].values():
+        assert set(mm) == KEYS
+    # what the paper shows: both cases track (continuous mode)
+    assert max(m["nominal"]["max_error"]) < 1e-3
+    assert max(m["true_plant"]["max_error"]) < 0.1
+    # what the paper's gains give the observer: nothing — the ablation changes nothing
+    for a, b in zip(
+        m["true_plant"]["rms_error"], m["true_plant_no_observer"]["rms_error"], strict=True
+    ):
+        assert a == pytest.approx(b, rel=1e-3)
+    assert max(m["true_plant"]["max_abs_dhat"]) < 1e-3 * max(m["true_plant"]["max_abs_d"])
+    # at the finest period the sampled run approaches the continuous one
+    fine = m["sampled"]["0.0001"]
+    assert max(fine["max_error"]) < 2 * max(m["true_plant"]["max_error"])
+
+
+@pytest.mark.slow
+def test_report_says_what_the_observer_contributes(reproduced):
+    out, _ = reproduced
+    text = (out / "report.md").read_text()
+    assert "nothing measurable" in text
+    assert "β = ψ / (μ(μ+1)) = 1.23e-05 1/s" in text
+    assert "diverges at" in text and "still tracks" in text
+
+
+def test_reproduce_refuses_an_unwritable_out(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    proc = subprocess.run(
+        [sys.executable, "-m", "dobc", "reproduce", "--out", str(blocker / "sub")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "cannot create --out folder" in proc.stderr and "Traceback" not in proc.stderr
