@@ -1,0 +1,173 @@
+"""An exported animation in a real browser: headless Chromium renders it (WebGL on
+SwiftShader, no GPU needed) and its screenshot must show the robot.
+
+The reference is the same viewer with the same camera and no robot: the pixels that
+differ are the robot (and its ghost). In CI (``CI=true``) a missing Chromium is a
+failure, not a skip. Set ``DOBC_VIZ_OUT=<folder>`` to keep the pages and screenshots
+there and look at them; nothing is ever shown on screen.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import dobc
+from dobc import viz
+
+pytestmark = pytest.mark.slow
+
+WIDTH, HEIGHT = 800, 600
+#: A channel must change by more than this (of 255) for a pixel to count as different:
+#: above SwiftShader's and JPEG-free PNG noise (identical pages differ by 0 pixels).
+LEVEL = 24
+#: The fewest differing pixels that count as "the robot is there", per robot: the
+#: two-link arm is two thin rods (5 cm across) and two small balls; Panda is bulky.
+MIN_PIXELS = {"two_link": 2_000, "panda": 20_000}
+
+
+@dataclass(frozen=True)
+class Run:
+    """What `dobc.viz` reads of a `dobc.Result`: t (N,) [s], q and q_d (N, nq) [rad]."""
+
+    t: np.ndarray
+    q: np.ndarray
+    q_d: np.ndarray
+
+
+def run_of(robot: dobc.RobotModel, duration: float = 3.0, dt: float = 1e-2) -> Run:
+    """A smooth move of 0.8 rad per joint from the reference configuration; the desired
+    motion 0.25 rad ahead, so robot and ghost stand apart."""
+    t = np.arange(0.0, duration + dt / 2, dt)
+    s = 0.5 * (1 - np.cos(np.pi * t / duration))  # 0 → 1, at rest at both ends
+    q0 = robot.reference_configuration
+    q = np.array([robot.integrate(q0, np.full(robot.nv, 0.8 * si)) for si in s])
+    q_d = np.array([robot.integrate(q0, np.full(robot.nv, 0.8 * si + 0.25)) for si in s])
+    return Run(t, q, q_d)
+
+
+@pytest.fixture(scope="module")
+def chromium() -> str:
+    path = shutil.which("chromium") or shutil.which("chromium-browser")
+    if path is None:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(
+                "CI is set but Chromium is not installed: the browser test must run in CI"
+                " (.ci/run installs it with apt-get install chromium)",
+                pytrace=False,
+            )
+        pytest.skip("Chromium is not installed (apt-get install chromium)")
+    return path
+
+
+@pytest.fixture(scope="module")
+def two_link() -> dobc.RobotModel:
+    return dobc.RobotModel.from_urdf(dobc.two_link.urdf_path("nominal"))
+
+
+def keep(*paths: Path) -> None:
+    """Copy pages and screenshots to $DOBC_VIZ_OUT, when set, for a human to look at."""
+    out = os.environ.get("DOBC_VIZ_OUT")
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        for p in paths:
+            shutil.copy(p, Path(out) / p.name)
+
+
+def screenshot(chromium: str, page: Path, *, budget_ms: int = 6000) -> np.ndarray:
+    """Chromium's screenshot of ``page`` after ``budget_ms`` of virtual time, as RGB."""
+    png = page.with_suffix(f".{budget_ms}ms.png")
+    with tempfile.TemporaryDirectory(prefix="chromium-profile-") as profile:
+        cmd = [
+            chromium,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            # WebGL on the CPU: Chromium ≥ 128 wants the opt-in for a trusted page
+            "--enable-unsafe-swiftshader",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--disable-default-apps",
+            "--disable-extensions",
+            # no proxy, and no name resolves: the page is a file and needs nothing else
+            "--no-proxy-server",
+            "--host-resolver-rules=MAP * ~NOTFOUND",
+            f"--user-data-dir={profile}",
+            f"--window-size={WIDTH},{HEIGHT}",
+            f"--virtual-time-budget={budget_ms}",
+            f"--screenshot={png}",
+            page.resolve().as_uri(),
+        ]
+        proc = subprocess.run(cmd, capture_output=True, timeout=300, stdin=subprocess.DEVNULL)
+    if not png.is_file():
+        tail = proc.stderr.decode(errors="replace")[-2000:]
+        raise AssertionError(f"Chromium wrote no screenshot (exit {proc.returncode}): {tail}")
+    keep(page, png)
+    image = np.asarray(Image.open(png).convert("RGB"), dtype=np.int16)
+    assert image.shape == (HEIGHT, WIDTH, 3)
+    return image
+
+
+def differing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Mask of the pixels where some channel differs by more than `LEVEL`."""
+    return np.abs(a - b).max(axis=2) > LEVEL
+
+
+def empty_scene(robot: dobc.RobotModel, run: Run, path: Path) -> Path:
+    """The viewer of the export, with its camera, and no robot."""
+    camera = viz.camera_framing(robot, np.vstack([run.q, run.q_d]))
+    return viz.save_html(viz.offline_viewer(), path, camera=camera)
+
+
+@pytest.mark.parametrize("name", ["two_link", "panda"])
+def test_the_exported_animation_shows_the_robot(chromium, name, two_link, panda, tmp_path):
+    robot = two_link if name == "two_link" else panda
+    run = run_of(robot)
+    page = viz.export_html(robot, run, tmp_path / f"{name}.html")
+    empty = empty_scene(robot, run, tmp_path / f"{name}_empty.html")
+    shot, reference = screenshot(chromium, page), screenshot(chromium, empty)
+    mask = differing(shot, reference)
+    count = int(mask.sum())
+    print(f"{name}: {count} of {WIDTH * HEIGHT} pixels differ from the empty scene")
+    assert count > MIN_PIXELS[name], f"{name}: only {count} pixels show the robot"
+    # framed: the robot spans a good part of the view and is not cut by its edges
+    rows, cols = np.nonzero(mask)
+    height, width = np.ptp(rows) + 1, np.ptp(cols) + 1
+    assert max(height / HEIGHT, width / WIDTH) > 0.3, f"{name} looks small: {width}×{height}"
+    border = np.concatenate([mask[:3].ravel(), mask[-3:].ravel(), mask[:, :3].ravel()])
+    assert border.sum() < 0.01 * count, f"{name} is cut by the edge of the view"
+
+
+def test_identical_pages_render_identically(chromium, two_link, tmp_path):
+    run = run_of(two_link)
+    a = screenshot(chromium, empty_scene(two_link, run, tmp_path / "a.html"))
+    b = screenshot(chromium, empty_scene(two_link, run, tmp_path / "b.html"))
+    assert int(differing(a, b).sum()) == 0  # so any difference above is the robot's
+
+
+def test_the_ghost_shows_and_the_animation_plays(chromium, two_link, tmp_path):
+    run = run_of(two_link)
+    # one camera for both: by default each export frames what it draws
+    camera = viz.camera_framing(two_link, np.vstack([run.q, run.q_d]))
+    with_ghost = viz.export_html(two_link, run, tmp_path / "ghost.html", camera=camera)
+    without = viz.export_html(two_link, run, tmp_path / "no_ghost.html", ghost=False, camera=camera)
+    end = screenshot(chromium, with_ghost)
+    ghost = int(differing(end, screenshot(chromium, without)).sum())
+    print(f"ghost: {ghost} pixels")
+    assert ghost > MIN_PIXELS["two_link"] // 2
+    # a moment into the run the arm is elsewhere than at its end (it moves 0.8 rad)
+    start = screenshot(chromium, with_ghost, budget_ms=100)
+    moved = int(differing(start, end).sum())
+    print(f"start vs end: {moved} pixels")
+    assert moved > MIN_PIXELS["two_link"]
