@@ -174,12 +174,6 @@ def test_not_a_number_at_all(two_link):
         two_link.mass_matrix("ab")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="src bug: controllers.py Controller.torque (and state_derivative, "
-    "disturbance_estimate) do not validate their arrays: NaN in q_d returns a NaN "
-    "torque silently; a wrong size raises pinocchio's/numpy's bare ValueError",
-)
 @pytest.mark.parametrize(
     ("over", "message"),
     [

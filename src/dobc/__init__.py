@@ -1,7 +1,13 @@
 """dobc: disturbance-observer-based tracking control for robot arms, on Pinocchio."""
 
-from . import friction, trajectories, two_link
-from .controllers import Controller, PaperDOBController
+from . import friction, gains, scenarios, trajectories, two_link
+from .controllers import (
+    ComputedTorqueController,
+    Controller,
+    DampedDOBController,
+    PaperDOBController,
+    PDPlusController,
+)
 from .errors import (
     DimensionError,
     DOBCError,
@@ -11,6 +17,7 @@ from .errors import (
     SimulationError,
     UnknownNameError,
 )
+from .gains import DOBCStabilityWarning, check_gains, default_gains
 from .observers import Observer, PaperObserver, TorqueNDOB
 from .plant import Plant, StepTorque
 from .results import Result
@@ -20,12 +27,16 @@ from .simulate import simulate
 __version__ = "0.1.0"
 
 __all__ = [
+    "ComputedTorqueController",
     "Controller",
     "DOBCError",
+    "DOBCStabilityWarning",
+    "DampedDOBController",
     "DimensionError",
     "InvalidParameterError",
     "ModelError",
     "Observer",
+    "PDPlusController",
     "PaperDOBController",
     "PaperObserver",
     "Plant",
@@ -37,8 +48,12 @@ __all__ = [
     "TorqueNDOB",
     "UnknownNameError",
     "__version__",
+    "check_gains",
+    "default_gains",
     "example_robot_names",
     "friction",
+    "gains",
+    "scenarios",
     "simulate",
     "trajectories",
     "two_link",

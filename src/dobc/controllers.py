@@ -19,14 +19,20 @@ import numpy as np
 
 from . import _validation as check
 from ._dynamics import NominalDynamics
-from .errors import InvalidParameterError
-from .observers import Observer, PaperObserver
+from .errors import DimensionError, InvalidParameterError, UnknownNameError
+from .observers import Observer, PaperObserver, TorqueNDOB
 
 if TYPE_CHECKING:
     from .robot import RobotModel
     from .trajectories import Reference
 
-__all__ = ["Controller", "PaperDOBController"]
+__all__ = [
+    "ComputedTorqueController",
+    "Controller",
+    "DampedDOBController",
+    "PDPlusController",
+    "PaperDOBController",
+]
 
 
 class Controller(ABC):
@@ -80,6 +86,23 @@ class Controller(ABC):
         """Size of the controller's state x (the observer's z; 0 without observer)."""
         return 0 if self.observer is None else self.observer.state_size
 
+    @property
+    def observer_kind(self) -> str:
+        """Which observer d̂ comes from: ``"none"``, ``"paper"`` (`PaperObserver`),
+        ``"ndob"`` (`TorqueNDOB`) or ``"custom"`` (any other `Observer` subclass)."""
+        if self.observer is None:
+            return "none"
+        if isinstance(self.observer, PaperObserver):
+            return "paper"
+        if isinstance(self.observer, TorqueNDOB):
+            return "ndob"
+        return "custom"
+
+    @property
+    def observer_bandwidth(self) -> np.ndarray | None:
+        """The observer's per-joint gain L [rad/s] (None without an observer)."""
+        return None if self.observer is None else self.observer.gain.copy()
+
     # --------------------------------------------- continuous-time pieces
     def initial_state(
         self, q0: np.ndarray, v0: np.ndarray, dhat0: np.ndarray | None = None
@@ -98,9 +121,8 @@ class Controller(ABC):
 
     def disturbance_estimate(self, q: np.ndarray, v: np.ndarray, x: np.ndarray) -> np.ndarray:
         """d̂(q, v, x) [N·m] (zero without an observer)."""
-        if self.observer is None:
-            return self._zero.copy()
-        return self.observer.estimate(self._dyn.update(q, v), v, x)
+        q, v = check.vector(q, self.nq, "q"), check.vector(v, self.nv, "v")
+        return self._estimate(q, v, check.vector(x, self.state_size, "x"))
 
     def torque(
         self,
@@ -112,14 +134,7 @@ class Controller(ABC):
         x: np.ndarray,
     ) -> np.ndarray:
         """τ = law + d̂ [N·m], saturated at ``torque_limit`` if one is set (paper (7))."""
-        dyn = self._dyn.update(q, v)
-        E = dyn.difference(q, q_d)
-        tau = self.law(dyn, v, v_d, a_d, E, v_d - v)
-        if self.observer is not None:
-            tau = tau + self.observer.estimate(dyn, v, x)
-        if self.torque_limit is not None:
-            np.clip(tau, -self.torque_limit, self.torque_limit, out=tau)
-        return tau
+        return self._torque(*self._checked(q, v, q_d, v_d, a_d, x))
 
     def state_derivative(
         self,
@@ -132,6 +147,36 @@ class Controller(ABC):
         tau: np.ndarray,
     ) -> np.ndarray:
         """ẋ, given the torque ``tau`` actually applied to the plant [N·m]."""
+        args = self._checked(q, v, q_d, v_d, a_d, x)
+        return self._state_derivative(*args, check.vector(tau, self.nv, "tau"))
+
+    def _checked(self, q, v, q_d, v_d, a_d, x):
+        return (
+            check.vector(q, self.nq, "q"),
+            check.vector(v, self.nv, "v"),
+            check.vector(q_d, self.nq, "q_d"),
+            check.vector(v_d, self.nv, "v_d"),
+            check.vector(a_d, self.nv, "a_d"),
+            check.vector(x, self.state_size, "x"),
+        )
+
+    # Unchecked versions for the simulator's inner loop, which checks once at its edge.
+    def _estimate(self, q: np.ndarray, v: np.ndarray, x: np.ndarray) -> np.ndarray:
+        if self.observer is None:
+            return self._zero.copy()
+        return self.observer.estimate(self._dyn.update(q, v), v, x)
+
+    def _torque(self, q, v, q_d, v_d, a_d, x) -> np.ndarray:
+        dyn = self._dyn.update(q, v)
+        E = dyn.difference(q, q_d)
+        tau = self.law(dyn, v, v_d, a_d, E, v_d - v)
+        if self.observer is not None:
+            tau = tau + self.observer.estimate(dyn, v, x)
+        if self.torque_limit is not None:
+            np.clip(tau, -self.torque_limit, self.torque_limit, out=tau)
+        return tau
+
+    def _state_derivative(self, q, v, q_d, v_d, a_d, x, tau) -> np.ndarray:
         if self.observer is None:
             return np.zeros(0)
         dyn = self._dyn.update(q, v)
@@ -165,9 +210,9 @@ class Controller(ABC):
         v_d = check.vector(v_d, self.nv, "v_d")
         a_d = check.vector(a_d, self.nv, "a_d")
         dt = check.positive_scalar(dt, "dt")
-        tau = self.torque(q, v, q_d, v_d, a_d, self._x)
+        tau = self._torque(q, v, q_d, v_d, a_d, self._x)
         if self.observer is not None:
-            self._x = self._x + dt * self.state_derivative(q, v, q_d, v_d, a_d, self._x, tau)
+            self._x = self._x + dt * self._state_derivative(q, v, q_d, v_d, a_d, self._x, tau)
         return tau
 
     def step_reference(self, q: np.ndarray, v: np.ndarray, ref: Reference, dt: float) -> np.ndarray:
@@ -176,7 +221,8 @@ class Controller(ABC):
 
     def disturbance_estimate_now(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """d̂ from the state held between `step` calls, at the measured (q, v)."""
-        return self.disturbance_estimate(q, v, self._x)
+        q, v = check.vector(q, self.nq, "q"), check.vector(v, self.nv, "v")
+        return self._estimate(q, v, self._x)
 
 
 class PaperDOBController(Controller):
@@ -246,3 +292,232 @@ class PaperDOBController(Controller):
 
     def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
         return dyn.M @ a_d + dyn.C @ v_d + dyn.G + self.kp * E  # paper (7)
+
+
+# ------------------------------------------------------------------ beyond the paper
+def _build_observer(
+    robot: RobotModel,
+    observer: object,
+    observer_bandwidth: float | np.ndarray | None,
+    *,
+    controller: str,
+    paper: PaperObserver | bool | None,
+) -> Observer | None:
+    """The observer a controller asked for by name (or given as an instance).
+
+    ``paper`` is the factory result for ``"paper"``: a `PaperObserver` built for the
+    controller's law, or False when the law has none consistent with it (then
+    ``"paper"`` is refused). ``observer_bandwidth`` is ignored without an observer, so
+    an ablation can keep the same arguments.
+    """
+    known = ("paper", "ndob", "none") if paper is not False else ("ndob", "none")
+    if observer is None or (isinstance(observer, str) and observer == "none"):
+        return None
+    if isinstance(observer, Observer):
+        if observer_bandwidth is not None:
+            raise InvalidParameterError(
+                f"observer_bandwidth given to {controller} together with an Observer instance;"
+                " give the bandwidth to the observer itself"
+            )
+        if observer.nv != robot.nv:
+            raise DimensionError(
+                f"observer is built for nv = {observer.nv}, the robot {robot.name!r} has"
+                f" nv = {robot.nv}"
+            )
+        if isinstance(observer, PaperObserver) and paper is False:
+            raise InvalidParameterError(_paper_refusal(controller))
+        return observer
+    if not isinstance(observer, str):
+        raise InvalidParameterError(
+            f"observer must be one of {', '.join(repr(k) for k in known)}, None or an"
+            f" Observer, got {observer!r}"
+        )
+    if observer not in known:
+        if observer == "paper":
+            raise InvalidParameterError(_paper_refusal(controller))
+        raise UnknownNameError(
+            f"unknown observer {observer!r} for {controller}; known: {', '.join(known)}"
+        )
+    if observer_bandwidth is None:
+        raise InvalidParameterError(
+            f"observer_bandwidth [rad/s] is required by {controller} with observer={observer!r}"
+        )
+    bandwidth = check.gain(observer_bandwidth, robot.nv, "observer_bandwidth")
+    if observer == "ndob":
+        return TorqueNDOB(robot, bandwidth)
+    assert isinstance(paper, PaperObserver)  # "paper" is known only when one is given
+    return paper
+
+
+def _paper_refusal(controller: str) -> str:
+    return (
+        f"{controller} cannot use the paper's observer: its ż (paper (8)) assumes the law"
+        " τ = M_n a_d + C_n v_d + G_n + K_p E (+ K_d Ė) + d̂, so beside another law d̂ does"
+        " not converge to d; use observer='ndob' (TorqueNDOB, which needs only the applied"
+        " torque), or DampedDOBController for the paper's observer with damping"
+    )
+
+
+class DampedDOBController(Controller):
+    """The paper's law with damping, and an observer consistent with it (EQUATIONS §6).
+
+        τ = M_n(q) q̈_d + C_n(q, q̇) q̇_d + G_n(q) + K_p E + K_d Ė + d̂     paper (7) + K_d Ė
+
+    Without d̂ the error dynamics are M_n Ë + (C_n + K_d) Ė + K_p E = −E_d: the K_d Ė
+    term dissipates the energy that the paper's (11) conserves. The observer must know
+    the damping, else below its bandwidth d̂ learns −K_d Ė and cancels it; the default
+    ``observer="paper"`` is the paper's (8) with β K_d Ė − β C_nᵀ Ė added to ż, which
+    restores d̂̇ = β (d − d̂) (no Ė coupling).
+
+    Parameters
+    ----------
+    robot
+        The nominal model.
+    kp
+        Stiffness K_p [N·m/rad], scalar or one per joint (> 0).
+    kd
+        Damping K_d [N·m·s/rad], scalar or one per joint (≥ 0).
+    observer_bandwidth
+        β = L [rad/s] of the observer, scalar or one per joint (> 0); required with an
+        observer given by name, ignored with ``observer=None`` (so an ablation keeps the
+        same arguments).
+    observer
+        ``"paper"``: `PaperObserver` (gain β, the law's K_p and K_d, decoupled);
+        ``"ndob"``: `TorqueNDOB` with bandwidth β; ``None`` or ``"none"``: d̂ = 0;
+        or an `Observer` instance (then no ``observer_bandwidth``).
+    torque_limit
+        Optional symmetric output saturation [N·m]. With saturation only ``"ndob"``
+        (which sees the applied torque) keeps d̂̇ = β (d − d̂).
+
+    Unsaturated, ``"paper"`` and ``"ndob"`` are the same observer: substituting this law
+    for τ in the NDOB's ż = L(τ + C_nᵀv − G_n − d̂) gives the decoupled paper ż term for
+    term (also after Euler discretisation). They differ only when τ saturates. With
+    ``observer="ndob"`` this is `PDPlusController` with a `TorqueNDOB`.
+    """
+
+    name = "damped_dob"
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        kp: float | np.ndarray,
+        kd: float | np.ndarray,
+        observer_bandwidth: float | np.ndarray | None = None,
+        *,
+        observer: str | Observer | None = "paper",
+        torque_limit: float | np.ndarray | None = None,
+    ) -> None:
+        self.kp = check.gain(kp, robot.nv, "kp")
+        self.kd = check.gain(kd, robot.nv, "kd", strictly_positive=False)
+        paper_obs = None
+        if isinstance(observer, str) and observer == "paper" and observer_bandwidth is not None:
+            beta = check.gain(observer_bandwidth, robot.nv, "observer_bandwidth")
+            paper_obs = PaperObserver(robot, beta, self.kp, self.kd, decouple=True)  # EQUATIONS §6
+        obs = _build_observer(
+            robot, observer, observer_bandwidth, controller=type(self).__name__, paper=paper_obs
+        )
+        super().__init__(robot, obs, torque_limit=torque_limit)
+
+    def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
+        # paper (7) plus K_d Ė (EQUATIONS §6)
+        return dyn.M @ a_d + dyn.C @ v_d + dyn.G + self.kp * E + self.kd * Edot
+
+
+class ComputedTorqueController(Controller):
+    """Computed torque (inverse dynamics) with PD on the error, plus optional d̂.
+
+        τ = M_n(q) (q̈_d + K_d Ė + K_p E) + C_n(q, q̇) q̇ + G_n(q) + d̂
+
+    On the nominal model the error dynamics are Ë + K_d Ė + K_p E = −M_n⁻¹ E_d:
+    decoupled, each joint a second-order system of natural frequency √K_p and damping
+    ratio K_d / (2√K_p), whatever the configuration.
+
+    Parameters
+    ----------
+    robot
+        The nominal model.
+    kp
+        Inertia-normalised stiffness K_p = ω² [1/s²], scalar or one per joint (> 0).
+    kd
+        Inertia-normalised damping K_d = 2ζω [1/s], scalar or one per joint (≥ 0).
+    observer
+        ``None`` or ``"none"`` (d̂ = 0), ``"ndob"`` (`TorqueNDOB`, bandwidth
+        ``observer_bandwidth``) or an `Observer` instance. The paper's observer is
+        refused: its ż (paper (8)) assumes the paper's law.
+    observer_bandwidth
+        L [rad/s], scalar or one per joint; required with ``observer="ndob"``.
+    torque_limit
+        Optional symmetric output saturation [N·m].
+    """
+
+    name = "computed_torque"
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        kp: float | np.ndarray,
+        kd: float | np.ndarray,
+        *,
+        observer: str | Observer | None = None,
+        observer_bandwidth: float | np.ndarray | None = None,
+        torque_limit: float | np.ndarray | None = None,
+    ) -> None:
+        self.kp = check.gain(kp, robot.nv, "kp")
+        self.kd = check.gain(kd, robot.nv, "kd", strictly_positive=False)
+        obs = _build_observer(
+            robot, observer, observer_bandwidth, controller=type(self).__name__, paper=False
+        )
+        super().__init__(robot, obs, torque_limit=torque_limit)
+
+    def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
+        return dyn.M @ (a_d + self.kd * Edot + self.kp * E) + dyn.C @ v + dyn.G
+
+
+class PDPlusController(Controller):
+    """PD+ (Paden & Panja 1988): feedforward along the reference plus PD, optional d̂.
+
+        τ = M_n(q) q̈_d + C_n(q, q̇) q̇_d + G_n(q) + K_p E + K_d Ė + d̂
+
+    The law of `DampedDOBController`; globally asymptotically stable on the nominal
+    model for positive definite K_p, K_d (error dynamics M_n Ë + (C_n + K_d) Ė + K_p E
+    = −E_d, with Ṁ_n − 2C_n skew).
+
+    Parameters
+    ----------
+    robot
+        The nominal model.
+    kp
+        Stiffness K_p [N·m/rad], scalar or one per joint (> 0).
+    kd
+        Damping K_d [N·m·s/rad], scalar or one per joint (≥ 0).
+    observer
+        ``None`` or ``"none"`` (d̂ = 0), ``"ndob"`` (`TorqueNDOB`, bandwidth
+        ``observer_bandwidth``) or an `Observer` instance other than the paper's (for
+        the paper's observer with this law use `DampedDOBController`).
+    observer_bandwidth
+        L [rad/s], scalar or one per joint; required with ``observer="ndob"``.
+    torque_limit
+        Optional symmetric output saturation [N·m].
+    """
+
+    name = "pd_plus"
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        kp: float | np.ndarray,
+        kd: float | np.ndarray,
+        *,
+        observer: str | Observer | None = None,
+        observer_bandwidth: float | np.ndarray | None = None,
+        torque_limit: float | np.ndarray | None = None,
+    ) -> None:
+        self.kp = check.gain(kp, robot.nv, "kp")
+        self.kd = check.gain(kd, robot.nv, "kd", strictly_positive=False)
+        obs = _build_observer(
+            robot, observer, observer_bandwidth, controller=type(self).__name__, paper=False
+        )
+        super().__init__(robot, obs, torque_limit=torque_limit)
+
+    def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
+        return dyn.M @ a_d + dyn.C @ v_d + dyn.G + self.kp * E + self.kd * Edot

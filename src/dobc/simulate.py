@@ -238,18 +238,18 @@ def _sampled(plant, controller, reference, duration, q0, v0, x0, dt, substeps, b
             vm = v + rng.normal(0.0, noise[1], plant.nv)
         else:
             qm, vm = q, v
-        tau = plant.saturate(controller.torque(qm, vm, ref.q, ref.v, ref.a, x))
+        tau = plant.saturate(controller._torque(qm, vm, ref.q, ref.v, ref.a, x))
         a = accel(t, q, v, tau)
         reason = _diverged(q, v, x, bound, names) or (
             "" if np.all(np.isfinite(tau)) and np.all(np.isfinite(a)) else "non-finite torque"
         )
         if reason:
             return rec.result(True, f"t = {t:.6g} s: {reason}", info)
-        rec.add(t, q, v, ref, tau, a, controller.disturbance_estimate(qm, vm, x))
+        rec.add(t, q, v, ref, tau, a, controller._estimate(qm, vm, x))
         if k == n_steps:
             break
         if x.size:
-            x = x + dt * controller.state_derivative(qm, vm, ref.q, ref.v, ref.a, x, tau)
+            x = x + dt * controller._state_derivative(qm, vm, ref.q, ref.v, ref.a, x, tau)
         # the plant over one control period, τ held (zero-order hold), RK4
         for s in range(substeps):
             ts = t + s * h
@@ -281,13 +281,13 @@ def _continuous(
     def evaluate(t, y):
         q, v, x = config(y[:nv]), y[nv : 2 * nv], y[2 * nv :]
         ref = reference(t)
-        tau = plant.saturate(controller.torque(q, v, ref.q, ref.v, ref.a, x))
+        tau = plant.saturate(controller._torque(q, v, ref.q, ref.v, ref.a, x))
         a = plant.acceleration(t, q, v, tau)
         return q, v, x, ref, tau, a
 
     def rhs(t, y):
         q, v, x, ref, tau, a = evaluate(t, y)
-        xd = controller.state_derivative(q, v, ref.q, ref.v, ref.a, x, tau) if nx else x
+        xd = controller._state_derivative(q, v, ref.q, ref.v, ref.a, x, tau) if nx else x
         return np.concatenate((v, a, xd))
 
     def blown_up(t, y):  # crosses zero when the run diverges
@@ -315,7 +315,7 @@ def _continuous(
             reason = f"t = {t:.6g} s: non-finite state"
             break
         q, v, x, ref, tau, a = evaluate(t, y)
-        rec.add(t, q, v, ref, tau, a, controller.disturbance_estimate(q, v, x))
+        rec.add(t, q, v, ref, tau, a, controller._estimate(q, v, x))
     diverged = bool(reason) or sol.status != 0
     if not reason and sol.status == 1:
         t_ev = sol.t_events[0][0] if sol.t_events and sol.t_events[0].size else sol.t[-1]

@@ -1,0 +1,419 @@
+"""Gain design and the sampled-loop checks that go with it.
+
+Three ways to choose gains:
+
+- by bandwidth for the paper's law: `paper_gains_from_bandwidth` turns (K_p, β) into
+  the paper's (μ, ψ), `bandwidth_from_paper_gains` goes back (EQUATIONS §6);
+- by natural frequency ω and damping ratio ζ: `joint_space_gains` for the laws with
+  gains in joint units (paper, damped DOB, PD+), `computed_torque_gains` for computed
+  torque; `default_gains` picks ω, ζ and the observer bandwidth from the control period;
+- and `stability_warnings` / `check_gains` say what a controller's gains will do in a
+  sampled loop (zero-order hold, explicit-Euler observer) at a given control period.
+
+What the checks rest on (each verified numerically on the exact ZOH discretisation of
+a 1-DOF double integrator and of the linearised two-link arm and Panda; see
+`stability_warnings`):
+
+- the ZOH acts as a delay of dt/2 and removes ≈ ω·dt/4 from a mode's damping ratio: a
+  mode of natural frequency ω and damping ratio ζ becomes unstable at ω·dt = 4ζ;
+- the velocity loop alone is v ← (I − dt M_n⁻¹K_d) v: unstable at λ_max(M_n⁻¹K_d)·dt = 2;
+- the explicit-Euler observer's estimate follows d̂ ← (I − dt L M_n M⁻¹) d̂ + dt L d
+  (M the true inertia): unstable at L·dt = 2 on a perfect model, at ≈ 2/r when the
+  nominal inertia is r times the true one.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import TYPE_CHECKING
+
+import numpy as np
+import scipy.linalg
+
+from . import _validation as check
+from .controllers import (
+    ComputedTorqueController,
+    Controller,
+    DampedDOBController,
+    PaperDOBController,
+    PDPlusController,
+)
+from .errors import InvalidParameterError
+from .observers import PaperObserver
+
+if TYPE_CHECKING:
+    from .robot import RobotModel
+
+__all__ = [
+    "DOBCStabilityWarning",
+    "bandwidth_from_paper_gains",
+    "check_gains",
+    "computed_torque_gains",
+    "default_gains",
+    "joint_space_gains",
+    "paper_gains_from_bandwidth",
+    "stability_warnings",
+]
+
+#: Thresholds of `stability_warnings` (see there for why these values).
+OBSERVER_POLE_LIMIT = 1.0  # L·dt: the Euler pole 1 − L·dt reaches 0
+VELOCITY_POLE_LIMIT = 1.0  # λ_max(M_n⁻¹K_d)·dt: the velocity-loop pole reaches 0
+SAMPLING_LIMIT = 0.5  # ω·dt: coarser than the usual ω·dt ≈ 0.1–0.5 for a ZOH loop
+
+#: Choices of `default_gains` (see there).
+DEFAULT_NATURAL_FREQUENCY = 20.0  # [rad/s]
+DEFAULT_DAMPING_RATIO = 1.0
+DEFAULT_OBSERVER_FACTOR = 5.0  # observer bandwidth / ω
+PAPER_MIN_KP = 2.0  # [N·m/rad]: K_p = μ + 1 with μ ≥ 1
+
+_DEFAULT_CONTROLLERS = ("damped_dob", "pd_plus", "computed_torque", "paper")
+
+
+class DOBCStabilityWarning(UserWarning):
+    """Gains that make a sampled (or delayed) loop unstable, oscillatory or far from
+    its continuous-time design."""
+
+
+def _as_gain(value: object, name: str, *, strictly_positive: bool = True) -> float | np.ndarray:
+    """A scalar gain as a float, a vector of gains as a float64 array; checked."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"{name} must be a number or numbers, got {value!r}") from exc
+    if arr.ndim == 0:
+        return float(check.gain(arr, 1, name, strictly_positive=strictly_positive)[0])
+    if arr.ndim != 1:
+        raise InvalidParameterError(f"{name} must be a scalar or a 1-D array, got {arr.shape}")
+    return check.gain(arr, arr.shape[0], name, strictly_positive=strictly_positive)
+
+
+# ----------------------------------------------------------------- the paper's gains
+def paper_gains_from_bandwidth(
+    kp: float | np.ndarray, observer_bandwidth: float | np.ndarray
+) -> tuple[float | np.ndarray, float | np.ndarray]:
+    """The paper's (μ, ψ) from the stiffness K_p [N·m/rad] and observer bandwidth β [1/s].
+
+        μ = K_p − 1,   ψ = β μ K_p                        paper (38), (40); EQUATIONS §6
+
+    K_p must be > 1 (μ > 0). Scalars give floats; per-joint arrays give arrays.
+    Inverse of `bandwidth_from_paper_gains` up to rounding.
+    """
+    kp_ = _as_gain(kp, "kp")
+    beta = _as_gain(observer_bandwidth, "observer_bandwidth")
+    if np.any(np.asarray(kp_) <= 1.0):
+        raise InvalidParameterError(
+            f"kp must be > 1 for the paper's gains (K_p = μ + 1 with μ > 0), got {kp_}"
+        )
+    mu = kp_ - 1.0  # paper (38)
+    return mu, beta * mu * kp_  # β = ψ / (μ K_p), paper (40)
+
+
+def bandwidth_from_paper_gains(
+    mu: float | np.ndarray, psi: float | np.ndarray
+) -> tuple[float | np.ndarray, float | np.ndarray]:
+    """(K_p [N·m/rad], β [1/s]) from the paper's (μ, ψ).
+
+        K_p = μ + 1,   β = ψ / (μ (μ + 1))                paper (38), (47); EQUATIONS §3
+
+    The paper's μ = 9000, ψ = 1000 give K_p = 9001 and β ≈ 1.2·10⁻⁵ rad/s.
+    """
+    mu_ = _as_gain(mu, "mu")
+    psi_ = _as_gain(psi, "psi")
+    kp = mu_ + 1.0
+    return kp, psi_ / (mu_ * kp)
+
+
+# ------------------------------------------------------ design by natural frequency
+def joint_space_gains(
+    robot: RobotModel,
+    natural_frequency: float | np.ndarray,
+    damping_ratio: float | np.ndarray = 1.0,
+    q: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint K_p [N·m/rad], K_d [N·m·s/rad] for the paper, damped DOB and PD+ laws.
+
+        K_p,i = ω_i² m_ii,   K_d,i = 2 ζ_i ω_i m_ii,   m_ii = M_n(q)_ii [kg·m²]
+
+    Each joint, the others held still, is then a second-order system of natural
+    frequency ω_i [rad/s] and damping ratio ζ_i [-]. The arm's modes are not the
+    joints': their frequencies are ω √λ(M_n⁻¹ diag M_n), which on a strongly coupled arm
+    spread well beyond ω (0.72ω…4.3ω on the paper's two-link arm stretched out,
+    0.72ω…2.0ω on Panda at its reference configuration); `stability_warnings` checks
+    the modes. ``q`` defaults to ``robot.reference_configuration``.
+    """
+    w = check.gain(natural_frequency, robot.nv, "natural_frequency")
+    zeta = check.gain(damping_ratio, robot.nv, "damping_ratio", strictly_positive=False)
+    q = robot.reference_configuration if q is None else check.vector(q, robot.nq, "q")
+    m = np.diag(robot.mass_matrix(q)).copy()
+    return w**2 * m, 2.0 * zeta * w * m
+
+
+def computed_torque_gains(
+    natural_frequency: float | np.ndarray, damping_ratio: float | np.ndarray = 1.0
+) -> tuple[float | np.ndarray, float | np.ndarray]:
+    """K_p = ω² [1/s²], K_d = 2ζω [1/s] for `ComputedTorqueController` (ω [rad/s], ζ [-]).
+
+    Computed torque decouples the joints (Ë + K_d Ė + K_p E = 0 on the nominal model),
+    so these are the closed loop's exact frequency and damping, at every configuration.
+    """
+    w = _as_gain(natural_frequency, "natural_frequency")
+    zeta = _as_gain(damping_ratio, "damping_ratio", strictly_positive=False)
+    return w**2, 2.0 * zeta * w
+
+
+def _modal_coupling(robot: RobotModel, q: np.ndarray) -> float:
+    """λ_max(M_n⁻¹ diag M_n) at q: how much faster than a joint the fastest mode is, squared."""
+    M = robot.mass_matrix(q)
+    return float(scipy.linalg.eigh(np.diag(np.diag(M)), M, eigvals_only=True)[-1])
+
+
+def default_gains(
+    robot: RobotModel,
+    control_period: float = 1e-3,
+    *,
+    controller: str = "damped_dob",
+    q: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """Gains a user need not choose, as keyword arguments of the controller named.
+
+    ``controller`` is ``"damped_dob"`` or ``"pd_plus"`` (keys ``kp`` [N·m/rad], ``kd``
+    [N·m·s/rad], ``observer_bandwidth`` [rad/s]), ``"computed_torque"`` (``kp`` [1/s²],
+    ``kd`` [1/s], ``observer_bandwidth``) or ``"paper"`` (``mu``, ``psi``), so that
+    ``DampedDOBController(robot, **default_gains(robot))`` works.
+
+    The choice, for a control period dt [s] (default 1 kHz):
+
+    - ζ = 1 and ω = min(20 rad/s, 0.05/dt). 20 rad/s (3 Hz) is a few times the motion
+      of a typical reference (the paper's is 1 Hz) without gains so stiff that sensor
+      noise and torque limits dominate; ω·dt ≤ 0.05 keeps the loop close to its
+      continuous-time design (the ZOH's dt/2 delay costs ω·dt/4 ≤ 0.0125 of damping).
+    - Joint-space laws (K_p = ω² m_ii, `joint_space_gains` at ``q``, default the
+      reference configuration): their fastest mode is √s times faster than ω, with
+      s = λ_max(M_n⁻¹ diag M_n), and their velocity loop has gain 2ζωs. ω is lowered,
+      if needed, so that the fastest mode keeps ω√s·dt ≤ 0.1 and 2ζωs·dt ≤ 0.5 (half
+      the limit `stability_warnings` uses). At 1 kHz: ω = 20 on Panda (s ≈ 3.9), 13.3 on
+      the paper's two-link arm stretched out (s ≈ 18.8).
+    - Observer bandwidth 5ω, at most 0.2/dt: d̂ converges five times faster than the
+      loop, and the explicit-Euler observer keeps L·dt ≤ 0.2: its pole 1 − L·dt stays
+      within 3 % of e^(−L·dt) (time constant at most 10 % short), 10× from its
+      stability limit, which also tolerates a nominal inertia up to ≈ 10× the true one.
+    - ``"paper"``: K_p as for the joint-space laws with β as above (μ = K_p − 1,
+      ψ = β μ K_p), but at least 2 N·m/rad (μ ≥ 1): the paper's parametrisation needs
+      K_p > 1, which a light joint (Panda's wrist, m₇₇ ≈ 0.007 kg·m²) misses at low ω.
+      The paper's law is undamped: these gains still draw the warning that says so.
+    """
+    dt = check.positive_scalar(control_period, "control_period")
+    check.names([controller], _DEFAULT_CONTROLLERS, "controller")
+    q = robot.reference_configuration if q is None else check.vector(q, robot.nq, "q")
+    zeta = DEFAULT_DAMPING_RATIO
+    w = min(DEFAULT_NATURAL_FREQUENCY, 0.05 / dt)
+    if controller == "computed_torque":
+        kp, kd = computed_torque_gains(w, zeta)
+        bw = min(DEFAULT_OBSERVER_FACTOR * w, 0.2 / dt)
+        return {
+            "kp": np.full(robot.nv, kp),
+            "kd": np.full(robot.nv, kd),
+            "observer_bandwidth": np.full(robot.nv, bw),
+        }
+    s = _modal_coupling(robot, q)
+    w = min(w, 0.1 / (dt * np.sqrt(s)), 0.5 / (2.0 * zeta * dt * s))
+    bw = min(DEFAULT_OBSERVER_FACTOR * w, 0.2 / dt)
+    kp, kd = joint_space_gains(robot, w, zeta, q)
+    if controller == "paper":
+        kp = np.maximum(kp, PAPER_MIN_KP)  # K_p = μ + 1 needs K_p > 1
+        mu, psi = paper_gains_from_bandwidth(kp, np.full(robot.nv, bw))
+        return {"mu": np.asarray(mu), "psi": np.asarray(psi)}
+    return {"kp": kp, "kd": kd, "observer_bandwidth": np.full(robot.nv, bw)}
+
+
+# ------------------------------------------------------------------- the checks
+def _modes(kp: np.ndarray, kd: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Modal frequencies ω_j [rad/s], damping ratios ζ_j and λ_max(M⁻¹K_d) [1/s] of
+    M Ë + K_d Ė + K_p E = 0 (undamped modes of (K_p, M), Rayleigh damping on them)."""
+    w2, phi = scipy.linalg.eigh(np.diag(kp), M)  # φᵀ M φ = I
+    w = np.sqrt(np.maximum(w2, 0.0))
+    g = np.einsum("ij,i,ij->j", phi, kd, phi)  # diag(φᵀ K_d φ)
+    zeta = g / (2.0 * w)
+    gmax = float(scipy.linalg.eigh(np.diag(kd), M, eigvals_only=True)[-1])
+    return w, zeta, gmax
+
+
+def stability_warnings(
+    controller: Controller,
+    control_period: float | None = None,
+    *,
+    q: np.ndarray | None = None,
+) -> list[str]:
+    """What the controller's gains will do in a loop sampled every ``control_period``
+    [s] (zero-order hold, explicit-Euler observer), one sentence each, with the reason.
+
+    Without a period only the checks that do not need one run. Joint-space gains are
+    judged at ``q`` (default ``robot.reference_configuration``); the modes move with q.
+
+    The checks (each verified on the exact ZOH discretisation of M Ë + K_d Ė + K_p E
+    = 0 for a 1-DOF arm, the paper's two-link arm and Panda, and by simulation):
+
+    (a) **Undamped law.** The paper's law (or K_d = 0 on a joint): its error dynamics
+        M_n Ë + C_n Ė + K_p E = −E_d conserve energy, so any delay makes them grow; a
+        ZOH at dt grows a mode of frequency ω like e^{t ω² dt/4}. On a perfect model an
+        observer does not restore damping: d = 0 keeps d̂ ≈ 0 (in 1-DOF the growth rate
+        is exactly independent of β; on the two-link arm a 500 rad/s observer still lets
+        the error grow 300× in a second). With inertia error it damps only if M_n
+        overestimates the plant: in 1-DOF (continuous time) m s³ + m_n β s² + K_p s +
+        K_p β is stable iff m_n > m — the paper's true plant is the heavier one.
+    (b) **Observer too fast for Euler.** L·dt ≥ 1 (`OBSERVER_POLE_LIMIT`): the discrete
+        estimate follows d̂ ← (1 − L·dt·r) d̂ + L·dt·d with r = M_n/M. At L·dt = 1 the
+        pole reaches 0, beyond it d̂ alternates sign every period, at 2 it is unstable on
+        a perfect model, at ≈ 2/r otherwise (simulated: with a nominal inertia twice the
+        true one the two-link loop diverges from L·dt ≈ 0.95). Below 1 the observer is
+        a monotone lag on the model the controller knows.
+    (c) **Velocity loop too stiff.** λ_max(M_n⁻¹K_d)·dt ≥ 1 (K_d·dt ≥ 1 for computed
+        torque; `VELOCITY_POLE_LIMIT`): the velocity loop alone is v ← (I − dt M_n⁻¹K_d) v,
+        pole 0 at 1, unstable at 2 (exact, also in n DOF); at ζ = 1 the damping is gone
+        past 1 (discrete ζ drops from 1.0 to 0.4 between 1 and 1.4). The per-joint
+        K_d·dt/m_ii understates it by up to λ_max(M_n⁻¹ diag M_n): 18.8 on the stretched
+        two-link arm, where K_d = 2ω m_ii at ω = 56 rad/s and 1 kHz is unstable although
+        K_d·dt/m_ii = 0.11. So the mode-wise figure is checked.
+    (d) **Sampling too coarse.** A mode with ω·dt > 0.5 (`SAMPLING_LIMIT`, the coarse
+        end of the usual ω·dt ≈ 0.1–0.5 for a ZOH loop, where the dt/2 delay costs
+        ω·dt/2 ≈ 14° of phase at ω), or with ω·dt > 2ζ: the ZOH then removes more than
+        half its damping ratio ζ (it removes ≈ ω·dt/4; unstable at 4ζ).
+    (e) **Damped law, inconsistent paper observer.** A `PaperObserver` inside
+        `DampedDOBController` whose K_p, K_d differ from the law's, or not decoupled:
+        d̂ then learns (K_d,obs − K_d) Ė and (K_p,obs − K_p) E, or carries β C_nᵀ Ė.
+    """
+    dt = None if control_period is None else check.positive_scalar(control_period, "control_period")
+    robot = controller.robot
+    q = robot.reference_configuration if q is None else check.vector(q, robot.nq, "q")
+    out: list[str] = []
+    name = type(controller).__name__
+
+    # the law's modes
+    law_modes: tuple[np.ndarray, np.ndarray, float] | None = None
+    undamped = False
+    if isinstance(controller, ComputedTorqueController):
+        w = np.sqrt(controller.kp)
+        law_modes = (w, controller.kd / (2.0 * w), float(np.max(controller.kd)))
+        undamped_joints = np.flatnonzero(controller.kd == 0)
+    elif isinstance(controller, (PaperDOBController, DampedDOBController, PDPlusController)):
+        kd = getattr(controller, "kd", np.zeros(robot.nv))
+        law_modes = _modes(controller.kp, kd, robot.mass_matrix(q))
+        undamped_joints = np.flatnonzero(kd == 0)
+    else:
+        undamped_joints = np.zeros(0, dtype=int)
+
+    # (a)
+    if law_modes is not None and undamped_joints.size:
+        w = law_modes[0]
+        undamped = undamped_joints.size == robot.nv
+        which = (
+            "the law has no damping term"
+            if isinstance(controller, PaperDOBController)
+            else (
+                "K_d = 0 on every joint"
+                if undamped
+                else f"K_d = 0 on joints {[robot.joint_names[i] for i in undamped_joints]}"
+            )
+        )
+        dynamics = (
+            "Ë + K_p E = 0"
+            if isinstance(controller, ComputedTorqueController)
+            else "M_n Ë + C_n Ė + K_p E = −E_d"
+        )
+        msg = (
+            f"{name}: {which}: the error dynamics {dynamics} conserve energy there, so a"
+            " sampled (ZOH) loop or any delay makes the tracking error grow, and an"
+            " observer does not restore damping (on a perfect model d̂ stays ≈ 0)"
+        )
+        if dt is not None and undamped:
+            rate = float(np.max(w) ** 2 * dt / 4.0)
+            msg += (
+                f"; at dt = {dt:g} s the fastest mode (ω = {np.max(w):.3g} rad/s) grows like"
+                f" e^(t/{1.0 / rate:.3g} s)"
+            )
+        fix = "DampedDOBController" if isinstance(controller, PaperDOBController) else "K_d > 0"
+        out.append(f"{msg}; add damping ({fix})")
+
+    # (e)
+    if isinstance(controller, DampedDOBController) and isinstance(
+        controller.observer, PaperObserver
+    ):
+        obs = controller.observer
+        if not (
+            np.allclose(obs.kp, controller.kp)
+            and np.allclose(obs.kd, controller.kd)
+            and obs.decouple
+        ):
+            out.append(
+                f"{name}: its PaperObserver does not match the law (observer K_p = {obs.kp},"
+                f" K_d = {obs.kd}, decouple = {obs.decouple}; law K_p = {controller.kp},"
+                f" K_d = {controller.kd}): d̂ learns the difference times E and Ė (the"
+                " damping is cancelled below the observer bandwidth) and, undecoupled,"
+                " β C_nᵀ Ė; build it with kp, kd of the law and decouple=True"
+            )
+
+    if dt is None:
+        return out
+
+    # (b)
+    if controller.observer is not None:
+        Ldt = controller.observer.gain * dt
+        if np.max(Ldt) >= OBSERVER_POLE_LIMIT:
+            out.append(
+                f"{name}: observer bandwidth × control period L·dt = {np.max(Ldt):.3g}"
+                f" ≥ {OBSERVER_POLE_LIMIT:g}: the explicit-Euler observer's pole 1 − L·dt is"
+                " ≤ 0 (d̂ alternates sign every period), unstable at L·dt = 2, and at ≈ 2/r"
+                " when the nominal inertia is r times the true one; lower the bandwidth below"
+                f" {OBSERVER_POLE_LIMIT / dt:.3g} rad/s (≤ {0.2 / dt:.3g} keeps it accurate)"
+            )
+
+    if law_modes is None:
+        return out
+    w, zeta, gmax = law_modes
+
+    # (c)
+    if gmax * dt >= VELOCITY_POLE_LIMIT:
+        what = (
+            "K_d·dt" if isinstance(controller, ComputedTorqueController) else "λ_max(M_n⁻¹K_d)·dt"
+        )
+        out.append(
+            f"{name}: velocity-loop gain {what} = {gmax * dt:.3g} ≥ {VELOCITY_POLE_LIMIT:g}:"
+            " the sampled velocity loop v ← (I − dt M_n⁻¹K_d) v has a pole ≤ 0 (it"
+            " oscillates every period and loses its damping), unstable at 2; lower K_d or"
+            " the control period"
+        )
+
+    # (d)
+    wdt = w * dt
+    coarse = wdt > SAMPLING_LIMIT
+    # a fully undamped law has had (a) already
+    delay = np.zeros_like(coarse) if undamped else wdt > 2.0 * zeta
+    if np.any(coarse | delay):
+        j = int(np.argmax(np.where(coarse | delay, wdt, -np.inf)))
+        reason = []
+        if coarse[j]:
+            reason.append(f"ω·dt > {SAMPLING_LIMIT:g}: the ZOH's dt/2 delay costs ω·dt/2 of phase")
+        if delay[j]:
+            reason.append(
+                f"ω·dt > 2ζ = {2 * zeta[j]:.3g}: the ZOH removes ≈ ω·dt/4 of its damping"
+                " ratio, more than half (unstable at ω·dt = 4ζ)"
+            )
+        out.append(
+            f"{name}: sampling too coarse for the closed loop: a mode of ω = {w[j]:.3g} rad/s,"
+            f" ζ = {zeta[j]:.3g} has ω·dt = {wdt[j]:.3g} at dt = {dt:g} s ({'; '.join(reason)});"
+            " lower the gains or the control period"
+        )
+    return out
+
+
+def check_gains(
+    controller: Controller,
+    control_period: float | None = None,
+    *,
+    q: np.ndarray | None = None,
+) -> list[str]:
+    """`stability_warnings`, each emitted as a `DOBCStabilityWarning`; returns them."""
+    found = stability_warnings(controller, control_period, q=q)
+    for message in found:
+        warnings.warn(message, DOBCStabilityWarning, stacklevel=2)
+    return found
