@@ -52,6 +52,52 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from . import _io, compare, scenarios
+
+    out = _io.output_dir(args.out)
+    sc = scenarios.make_scenario(
+        args.robot,
+        payload_kg=args.payload,
+        mass_scale=args.mass_scale,
+        friction=not args.no_friction,
+        external_torque=not args.no_external_torque,
+        duration=args.duration,
+        dt=args.dt,
+        locked_joints=args.locked_joints,
+    )
+    print(
+        f"comparing {len(compare.CONFIGURATIONS)} controller x observer pairs on {sc.name}"
+        f" (nv = {sc.nominal.nv}), {sc.duration:g} s at {1 / sc.dt:g} Hz",
+        file=sys.stderr,
+    )
+    comp = compare.compare(sc, progress=lambda msg: print(f"  {msg}", file=sys.stderr))
+    files = compare.write(comp, out)
+    print(comp.markdown())
+    print(f"wrote {', '.join(f.name for f in files)} to {out}")
+    return 0
+
+
+def _positive_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (x > 0 and x < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return x
+
+
+def _nonnegative_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (x >= 0 and x < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return x
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dobc", description="Disturbance-observer-based tracking control on Pinocchio."
@@ -75,6 +121,37 @@ def _parser() -> argparse.ArgumentParser:
         help="control periods of the sampled runs [s] (default: 2e-3 1e-3 5e-4 2e-4 1e-4)",
     )
     rep.set_defaults(func=_cmd_reproduce)
+
+    cmp_ = sub.add_parser(
+        "compare",
+        help="every controller x observer on one scenario: CSV, markdown table, plots",
+        description="Run the paper's law, the damped DOB, computed torque and PD+, each"
+        " with and without a disturbance observer, on a perturbed true plant with friction"
+        " and an external torque step, sampled at 1 kHz by default. Gains are chosen per"
+        " robot from its inertia.",
+    )
+    cmp_.add_argument(
+        "--robot",
+        required=True,
+        help="'two_link', an example-robot-data name (ur5, panda, ...) or a URDF path",
+    )
+    cmp_.add_argument("--out", required=True, help="output folder (created if missing)")
+    cmp_.add_argument(
+        "--payload", type=_nonnegative_float, metavar="KG", help="payload on the last link [kg]"
+    )
+    cmp_.add_argument(
+        "--mass-scale", type=_positive_float, metavar="S", help="true/nominal mass ratio"
+    )
+    cmp_.add_argument("--duration", type=_positive_float, metavar="S", help="simulated time [s]")
+    cmp_.add_argument(
+        "--dt", type=_positive_float, default=1e-3, metavar="S", help="control period [s]"
+    )
+    cmp_.add_argument(
+        "--locked-joints", nargs="+", metavar="JOINT", help="joints to lock (default: fingers)"
+    )
+    cmp_.add_argument("--no-friction", action="store_true", help="no friction in the true plant")
+    cmp_.add_argument("--no-external-torque", action="store_true", help="no external torque step")
+    cmp_.set_defaults(func=_cmd_compare)
     return parser
 
 

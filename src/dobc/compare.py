@@ -1,0 +1,230 @@
+"""Every controller × observer on one scenario: `dobc compare`.
+
+Gains come from `dobc.gains.default_gains` per robot and control period, so a user needs
+to pass none. Writes ``comparison.csv``, ``comparison.md`` and overlay plots.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from . import _io, plots
+from .controllers import (
+    ComputedTorqueController,
+    Controller,
+    DampedDOBController,
+    PaperDOBController,
+    PDPlusController,
+)
+from .errors import UnknownNameError
+from .gains import DOBCStabilityWarning, default_gains, stability_warnings
+from .results import Result
+from .robot import RobotModel
+from .scenarios import Scenario
+from .simulate import simulate
+
+__all__ = [
+    "CONFIGURATIONS",
+    "CSV_COLUMNS",
+    "Comparison",
+    "compare",
+    "make_controller",
+    "write",
+]
+
+#: (controller, observer) pairs compared, where the observer applies to the law.
+CONFIGURATIONS: tuple[tuple[str, str], ...] = (
+    ("paper", "none"),
+    ("paper", "paper"),
+    ("damped_dob", "none"),
+    ("damped_dob", "paper"),
+    ("damped_dob", "ndob"),
+    ("computed_torque", "none"),
+    ("computed_torque", "ndob"),
+    ("pd_plus", "none"),
+    ("pd_plus", "ndob"),
+)
+
+CSV_COLUMNS = (
+    "controller",
+    "observer",
+    "rms_error",
+    "max_error",
+    "rms_torque",
+    "diverged",
+    "max_error_last_second",
+    "max_abs_d",
+    "rms_estimation_error",
+    "reason",
+    "wall_time_s",
+)
+
+_CONTROLLERS = ("paper", "damped_dob", "computed_torque", "pd_plus")
+_OBSERVERS = ("none", "paper", "ndob")
+
+
+def make_controller(
+    name: str,
+    observer: str,
+    robot: RobotModel,
+    control_period: float = 1e-3,
+    **overrides: object,
+) -> Controller:
+    """A controller by name with `default_gains` for ``robot`` (``overrides`` replace them).
+
+    ``name`` ∈ paper, damped_dob, computed_torque, pd_plus; ``observer`` ∈ none, paper,
+    ndob (paper only with the paper and damped laws).
+    """
+    if name not in _CONTROLLERS:
+        raise UnknownNameError(f"unknown controller {name!r}; known: {', '.join(_CONTROLLERS)}")
+    if observer not in _OBSERVERS:
+        raise UnknownNameError(f"unknown observer {observer!r}; known: {', '.join(_OBSERVERS)}")
+    g: dict = {**default_gains(robot, control_period, controller=name), **overrides}
+    obs = None if observer == "none" else observer
+    if name == "paper":
+        if observer == "ndob":
+            raise UnknownNameError(
+                "the paper's law takes observer 'none' or 'paper' (its observer assumes its law)"
+            )
+        return PaperDOBController(robot, g["mu"], g["psi"], observer=obs == "paper")
+    cls = {
+        "damped_dob": DampedDOBController,
+        "computed_torque": ComputedTorqueController,
+        "pd_plus": PDPlusController,
+    }[name]
+    if name == "damped_dob":
+        return cls(robot, g["kp"], g["kd"], g["observer_bandwidth"], observer=obs)
+    return cls(robot, g["kp"], g["kd"], observer=obs, observer_bandwidth=g["observer_bandwidth"])
+
+
+@dataclass
+class Comparison:
+    """The runs of a comparison, keyed by (controller, observer), and their table rows."""
+
+    scenario: Scenario
+    results: dict[tuple[str, str], Result]
+    rows: list[dict]
+    warnings: dict[tuple[str, str], list[str]]
+
+    def csv_text(self) -> str:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for row in self.rows:
+            w.writerow({k: _csv_value(row[k]) for k in CSV_COLUMNS})
+        return buf.getvalue()
+
+    def markdown(self) -> str:
+        head = "| controller | observer | rms error [rad] | max error [rad] | rms torque [N·m] |"
+        head += " diverged |\n|---|---|---|---|---|---|\n"
+        body = "".join(
+            f"| {r['controller']} | {r['observer']} | {r['rms_error']:.3g} |"
+            f" {r['max_error']:.3g} | {r['rms_torque']:.3g} |"
+            f" {'yes' if r['diverged'] else 'no'} |\n"
+            for r in self.rows
+        )
+        return head + body
+
+
+def _csv_value(v: object) -> object:
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, float):
+        return "" if np.isnan(v) else f"{v:.6g}"
+    return v
+
+
+def compare(
+    scenario: Scenario,
+    configurations: Sequence[tuple[str, str]] = CONFIGURATIONS,
+    *,
+    mode: Literal["sampled", "continuous"] = "sampled",
+    progress: Callable[[str], None] | None = None,
+) -> Comparison:
+    """Run each (controller, observer) of ``configurations`` on ``scenario``."""
+    say = progress or (lambda _m: None)
+    results: dict[tuple[str, str], Result] = {}
+    rows: list[dict] = []
+    found: dict[tuple[str, str], list[str]] = {}
+    for name, obs in configurations:
+        ctrl = make_controller(name, obs, scenario.nominal, scenario.dt)
+        found[(name, obs)] = stability_warnings(ctrl, scenario.dt)
+        start = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DOBCStabilityWarning)
+            r = simulate(
+                scenario.plant, ctrl, scenario.reference, scenario.duration, mode=mode,
+                dt=scenario.dt,
+            )  # fmt: skip
+        wall = time.perf_counter() - start
+        results[(name, obs)] = r
+        s = r.summary()
+        m = r.metrics()
+        rows.append(
+            {
+                "controller": name,
+                "observer": obs,
+                "rms_error": s["rms_error"],
+                "max_error": s["max_error"],
+                "rms_torque": s["rms_torque"],
+                "diverged": bool(r.diverged),
+                "max_error_last_second": max(m["max_error_last_second"]),
+                "max_abs_d": max(m["max_abs_d"]),
+                "rms_estimation_error": float(np.sqrt(np.mean((r.dhat - r.d) ** 2)))
+                if obs != "none"
+                else float("nan"),
+                "reason": r.reason,
+                "wall_time_s": wall,
+            }
+        )
+        say(
+            f"{name} + {obs}: rms error {s['rms_error']:.3g} rad"
+            + (f" — diverged: {r.reason}" if r.diverged else "")
+        )
+    return Comparison(scenario, results, rows, found)
+
+
+def write(comp: Comparison, out: str | os.PathLike[str]) -> list[Path]:
+    """Write ``comparison.csv``, ``comparison.md`` and the overlay plots into ``out``."""
+    out_dir = _io.output_dir(out)
+    sc = comp.scenario
+    md = [
+        f"# Comparison on {sc.name} (nv = {sc.nominal.nv})",
+        "",
+        f"Sampled control at {1 / sc.dt:g} Hz over {sc.duration:g} s. True plant:"
+        f" {sc.description.get('true_plant')} (total mass × {sc.description['mass_ratio']:.3g}),"
+        f" friction {sc.description.get('friction')}, an external torque step at"
+        f" t = {sc.description.get('external_torque_time')} s. Gains: `dobc.default_gains`.",
+        "",
+        comp.markdown(),
+    ]
+    warned = {k: v for k, v in comp.warnings.items() if v}
+    if warned:
+        md += ["", "## Stability warnings for these gains", ""]
+        for (name, obs), msgs in warned.items():
+            md += [f"- **{name} + {obs}**: " + " ".join(msgs)]
+    ok = {f"{n} + {o}": r for (n, o), r in comp.results.items() if not r.diverged}
+    figures = {}
+    if ok:
+        figures["comparison_error.png"] = plots.tracking_error(
+            ok, title=f"{sc.name}: |E| per joint (runs that did not diverge)", log=True
+        )
+    with_obs = {f"{n} + {o}": r for (n, o), r in comp.results.items() if o != "none"}
+    if with_obs:
+        figures["comparison_dhat.png"] = plots.overlay(
+            with_obs, title=f"{sc.name}: disturbance estimate d̂ [N·m]", what="dhat"
+        )
+    written = [plots.save(fig, out_dir / name) for name, fig in figures.items()]
+    written.append(_io.write_text(out_dir / "comparison.csv", comp.csv_text()))
+    written.append(_io.write_text(out_dir / "comparison.md", "\n".join(md) + "\n"))
+    return written
