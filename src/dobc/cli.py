@@ -16,23 +16,6 @@ from .errors import DOBCError, InvalidParameterError
 __all__ = ["main"]
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from . import two_link
-    from .controllers import PaperDOBController
-    from .robot import RobotModel
-
-    robot = RobotModel.from_urdf(two_link.urdf_path("nominal"))
-    ctrl = PaperDOBController(robot, two_link.PAPER_GAINS.mu, two_link.PAPER_GAINS.psi)
-    ref = two_link.paper_reference()
-    r0 = ref(0.0)
-    ctrl.reset(r0.q, r0.v)
-    tau = ctrl.step(r0.q, r0.v, r0.q, r0.v, r0.a, 1e-3)
-    print(f"two-link arm, paper's controller at t = 0: tau = {np.round(tau, 3)} N·m")
-    return 0
-
-
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     import time
 
@@ -98,14 +81,7 @@ def _nonnegative_float(text: str) -> float:
     return x
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="dobc", description="Disturbance-observer-based tracking control on Pinocchio."
-    )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
-    sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="one step of the paper's controller on the two-link arm")
-    demo.set_defaults(func=_cmd_demo)
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     rep = sub.add_parser(
         "reproduce",
         help="the paper's experiment: figures, report.md and metrics.json",
@@ -122,6 +98,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     rep.set_defaults(func=_cmd_reproduce)
 
+
+def _add_compare(sub: argparse._SubParsersAction) -> None:
     cmp_ = sub.add_parser(
         "compare",
         help="every controller x observer on one scenario: CSV, markdown table, plots",
@@ -152,6 +130,20 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--no-friction", action="store_true", help="no friction in the true plant")
     cmp_.add_argument("--no-external-torque", action="store_true", help="no external torque step")
     cmp_.set_defaults(func=_cmd_compare)
+
+
+#: One function a command, each adding its subparser; the order is that of ``--help``.
+_COMMANDS = (_add_reproduce, _add_compare)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dobc", description="Disturbance-observer-based tracking control on Pinocchio."
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in _COMMANDS:
+        add(sub)
     return parser
 
 
