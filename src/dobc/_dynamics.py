@@ -1,8 +1,10 @@
 """Nominal dynamics at one state, on a private Pinocchio ``Data``, computed once per state.
 
-A controller asks for M, C, G at (q, v) several times per step (law, observer,
-estimate); `NominalDynamics.update` computes them once and keeps them until the state
-changes. Each controller owns one, so controllers never share Pinocchio workspaces.
+A controller's continuous-time pieces (`Controller.torque`, `state_derivative`,
+`disturbance_estimate`) ask for M, C, G at (q, v) several times; `NominalDynamics.update`
+computes them once and keeps them until the state changes. Each controller owns one, so
+controllers never share Pinocchio workspaces. (`Controller.step` has its own preallocated
+path and ``Data``: see `dobc.controllers`.)
 """
 
 from __future__ import annotations
@@ -10,32 +12,46 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .robot import RobotModel, _crba
+from .robot import RobotModel, _crba_in_data
 
 
 class NominalDynamics:
-    """M_n(q), C_n(q, v), G_n(q) and Ṁ_n = C_n + C_nᵀ at the last state given to `update`."""
+    """M_n(q), C_n(q, v), G_n(q) and Ṁ_n = C_n + C_nᵀ at the last state given to `update`.
 
-    __slots__ = ("C", "G", "M", "_has_state", "_q", "_v", "data", "model", "nq", "nv")
+    ``M``, ``C`` and ``G`` are views of the private ``data``: they hold the values at the
+    last state and change with the next `update` (copy them to keep them).
+    """
+
+    __slots__ = ("C", "G", "M", "_crba", "_has_state", "_q", "_v", "data", "model", "nq", "nv")
 
     def __init__(self, robot: RobotModel) -> None:
-        self.model = robot.model
-        self.data = robot.model.createData()
-        self.nq, self.nv = robot.nq, robot.nv
+        self._setup(robot.model)
+
+    def _setup(self, model: pin.Model) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.nq, self.nv = int(model.nq), int(model.nv)
         self._q = np.full(self.nq, np.nan)
         self._v = np.full(self.nv, np.nan)
         self._has_state = False
-        self.M = np.zeros((self.nv, self.nv))
-        self.C = np.zeros((self.nv, self.nv))
-        self.G = np.zeros(self.nv)
+        self._crba = _crba_in_data()
+        # views of data's own storage, taken once: each attribute access builds a new
+        # numpy wrapper, and the algorithms' return values are copies
+        self.M = self.data.M
+        self.C = self.data.C
+        self.G = self.data.g
+
+    def __reduce__(self) -> tuple:
+        # the views above point into ``data``: rebuild them with a fresh Data
+        return (_rebuild, (self.model,))
 
     def update(self, q: np.ndarray, v: np.ndarray) -> NominalDynamics:
         """Compute M, C, G at (q, v) unless they are already there."""
         if self._has_state and np.array_equal(q, self._q) and np.array_equal(v, self._v):
             return self
-        self.M = _crba(self.model, self.data, q)
-        self.C = pin.computeCoriolisMatrix(self.model, self.data, q, v)
-        self.G = pin.computeGeneralizedGravity(self.model, self.data, q)
+        self._crba(self.model, self.data, q)
+        pin.computeCoriolisMatrix(self.model, self.data, q, v)
+        pin.computeGeneralizedGravity(self.model, self.data, q)
         self._q[:] = q
         self._v[:] = v
         self._has_state = True
@@ -49,3 +65,9 @@ class NominalDynamics:
     def difference(self, q: np.ndarray, q_d: np.ndarray) -> np.ndarray:
         """E = q_d ⊖ q (size nv)."""
         return pin.difference(self.model, q, q_d)
+
+
+def _rebuild(model: pin.Model) -> NominalDynamics:
+    dyn = NominalDynamics.__new__(NominalDynamics)
+    dyn._setup(model)
+    return dyn

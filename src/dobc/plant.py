@@ -28,12 +28,20 @@ class StepTorque:
     """An external torque that steps from 0 to ``value`` [N·m] at ``time`` [s]."""
 
     def __init__(self, value: np.ndarray, time: float = 0.0) -> None:
-        self.value = np.asarray(value, dtype=float)
+        try:
+            self.value = np.asarray(value, dtype=float)
+            self.time = float(time)
+        except (TypeError, ValueError) as exc:
+            raise InvalidParameterError(
+                f"StepTorque needs a vector of torques [N·m] and a time [s], got {value!r},"
+                f" {time!r}"
+            ) from exc
         if self.value.ndim != 1 or not np.all(np.isfinite(self.value)):
             raise InvalidParameterError(
                 f"external torque value must be a finite vector, got {value!r}"
             )
-        self.time = float(time)
+        if not np.isfinite(self.time):
+            raise InvalidParameterError(f"StepTorque time must be finite [s], got {time!r}")
         self._zero = np.zeros_like(self.value)
 
     def __call__(self, t: float) -> np.ndarray:
@@ -80,6 +88,11 @@ class Plant:
         self.model = robot.model
         self.data = robot.model.createData()
         self.nq, self.nv = robot.nq, robot.nv
+        if friction is not None and not isinstance(friction, Friction):
+            raise InvalidParameterError(
+                f"friction must be a dobc.friction.Friction (e.g. KarnoppRevised) or None,"
+                f" got {friction!r}"
+            )
         if friction is not None and friction.nv != self.nv:
             raise InvalidParameterError(
                 f"friction is for {friction.nv} joints but robot {robot.name!r} has nv = {self.nv}"
@@ -97,7 +110,13 @@ class Plant:
         if sensor_noise is None:
             self.sensor_noise: tuple[float, float] | None = None
         else:
-            sq, sv = (float(s) for s in sensor_noise)
+            try:
+                sq, sv = (float(s) for s in sensor_noise)  # type: ignore[union-attr]
+            except (TypeError, ValueError) as exc:
+                raise InvalidParameterError(
+                    "sensor_noise must be two standard deviations (σ_q [rad], σ_v [rad/s]),"
+                    f" got {sensor_noise!r}"
+                ) from exc
             if not (np.isfinite(sq) and np.isfinite(sv)) or sq < 0 or sv < 0:
                 raise InvalidParameterError(
                     f"sensor_noise must be two standard deviations >= 0, got {sensor_noise}"
@@ -111,6 +130,11 @@ class Plant:
         if self.torque_limit is None:
             return tau
         return np.clip(tau, -self.torque_limit, self.torque_limit)
+
+    @property
+    def is_rigid_body(self) -> bool:
+        """Whether w = 0: no friction, no external torque (the acceleration is ABA alone)."""
+        return self.friction is None and self.external_torque is None
 
     def external(self, t: float) -> np.ndarray:
         """The external torque at t [N·m] (part of w)."""

@@ -14,11 +14,11 @@ from .errors import InvalidParameterError, RobotFileNotFoundError
 
 __all__ = ["FORMAT_VERSION", "Result"]
 
-#: Version of the npz layout written by `Result.save`.
-FORMAT_VERSION = 1
+#: Version of the npz layout written by `Result.save` (2: adds ``saturated``).
+FORMAT_VERSION = 2
 _MAGIC = "dobc.Result"
 
-_ARRAYS = ("t", "q", "v", "q_d", "v_d", "E", "tau", "d", "dhat")
+_ARRAYS = ("t", "q", "v", "q_d", "v_d", "E", "tau", "d", "dhat", "saturated")
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +38,8 @@ class Result:
     diverged : whether the run stopped early because the state blew up
     reason : why it stopped early ("" when it ran to the end)
     info : free-form description (robot, controller, mode, dt, ...)
+    saturated : (N, nv) bool, whether a torque limit (the controller's or the plant's)
+        clipped the joint's torque at that sample; all False if not given
     """
 
     t: np.ndarray
@@ -52,9 +54,19 @@ class Result:
     diverged: bool = False
     reason: str = ""
     info: dict[str, Any] = field(default_factory=dict)
+    saturated: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = self.t.shape[0]
+        if self.saturated is None:
+            object.__setattr__(self, "saturated", np.zeros(self.E.shape, dtype=bool))
+        else:
+            object.__setattr__(self, "saturated", np.asarray(self.saturated, dtype=bool))
+        if self.saturated.shape != self.E.shape:
+            raise InvalidParameterError(
+                f"Result.saturated must have the shape of E {self.E.shape}, got"
+                f" {self.saturated.shape}"
+            )
         for name in _ARRAYS[1:]:
             arr = getattr(self, name)
             if arr.ndim != 2 or arr.shape[0] != n:
@@ -100,6 +112,15 @@ class Result:
             "max_abs_dhat": np.abs(self.dhat).max(axis=0).tolist(),
         }
 
+    def saturation_time(self) -> np.ndarray:
+        """Per joint, the time its torque spent clipped at a torque limit [s].
+
+        Each sample counts for the interval to the next one, over which its torque was
+        held (the last sample, which no interval follows, for none)."""
+        if self.t.size < 2:
+            return np.zeros(self.nv)
+        return np.diff(self.t) @ self.saturated[:-1].astype(float)
+
     def summary(self) -> dict[str, float | bool]:
         """Figures over all joints and samples: rms_error, max_error [rad],
         rms_torque [N·m], diverged."""
@@ -144,6 +165,7 @@ class Result:
         """Read a file written by `save`; refuse anything else."""
         import json
         import zipfile
+        import zlib
 
         p = Path(path)
         if not p.is_file():
@@ -159,13 +181,27 @@ class Result:
                         f" version {FORMAT_VERSION}"
                     )
                 arrays = {name: np.array(z[name]) for name in _ARRAYS}
+                for name, arr in arrays.items():
+                    expected = "b" if name == "saturated" else "f"
+                    if arr.dtype.kind != expected:
+                        raise InvalidParameterError(
+                            f"{p} is not a dobc Result file: {name} holds {arr.dtype}, not numbers"
+                        )
+                info = json.loads(str(z["info"]))
+                if not isinstance(info, dict):
+                    raise InvalidParameterError(
+                        f"{p} is not a dobc Result file: info is not a dict"
+                    )
                 return cls(
                     **arrays,
                     diverged=bool(z["diverged"]),
                     reason=str(z["reason"]),
-                    info=json.loads(str(z["info"])),
+                    info=info,
                 )
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        except (
+            OSError, ValueError, KeyError, EOFError, NotImplementedError, RuntimeError,
+            zipfile.BadZipFile, zlib.error,
+        ) as exc:  # fmt: skip
             if isinstance(exc, InvalidParameterError):
                 raise
             raise InvalidParameterError(f"{p} is not a readable dobc Result file: {exc}") from exc

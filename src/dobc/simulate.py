@@ -5,8 +5,9 @@ Two modes:
 - ``"continuous"``: plant, observer state and all integrated together by scipy's
   ``solve_ivp`` (tolerances settable) — for a faithful reproduction of the paper;
 - ``"sampled"``: a fixed control period ``dt`` with zero-order hold of τ, the observer
-  advanced by explicit Euler as in `Controller.step`, the plant by fixed-step RK4 with
-  ``substeps`` per period — what a real controller sees.
+  advanced by explicit Euler by `Controller.step` itself, the plant by fixed-step RK4
+  with ``substeps`` per period — what a real controller sees. `Simulator` runs it one
+  period at a time, on preallocated tables (see `dobc bench` for what that costs).
 
 A run that diverges (non-finite state, or a velocity past ``velocity_bound``) stops
 and returns the `Result` recorded so far, ``diverged=True`` and the reason.
@@ -14,6 +15,7 @@ and returns the `Result` recorded so far, ``diverged=True`` and the reason.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Literal
 
@@ -21,14 +23,14 @@ import numpy as np
 import pinocchio as pin
 
 from . import _validation as check
-from .controllers import Controller
+from .controllers import REC_CV, REC_DHAT, REC_E, REC_G, REC_MA, REC_ROWS, REC_TAU, Controller
 from .errors import InvalidParameterError
 from .plant import Plant
 from .results import Result
 from .robot import RobotModel
 from .trajectories import Reference, Trajectory
 
-__all__ = ["default_velocity_bound", "simulate"]
+__all__ = ["DEFAULT_SUBSTEP", "Simulator", "default_velocity_bound", "simulate"]
 
 ReferenceLike = Trajectory | Callable[[float], Reference]
 
@@ -86,7 +88,42 @@ def simulate(
     velocity_bound
         |v| above which the run counts as diverged [rad/s] (default
         `default_velocity_bound`).
+
+    Sampled mode first emits each of `dobc.gains.stability_warnings` for the controller
+    at ``dt`` as a `dobc.gains.DOBCStabilityWarning`, then runs a `Simulator`; the
+    controller's own `Controller.step` state is left as it was.
     """
+    plant, duration, _, q0, v0, bound, info = _prepare(
+        plant, controller, reference, duration, q0, v0, velocity_bound, mode
+    )
+    x0 = controller.initial_state(q0, v0, dhat0)
+    if mode == "continuous":
+        rec = check.positive_scalar(record_dt if record_dt is not None else 1e-3, "record_dt")
+        info.update(rtol=rtol, atol=atol, method=method, record_dt=rec)
+        return _continuous(
+            plant, controller, reference, duration, q0, v0, x0, rec, rtol, atol, method,
+            max_step, bound, info,
+        )  # fmt: skip
+    if mode == "sampled":
+        dt, substeps = _sampling(dt, substeps, duration)
+        from .gains import DOBCStabilityWarning, stability_warnings
+
+        for message in stability_warnings(controller, dt):
+            warnings.warn(message, DOBCStabilityWarning, stacklevel=2)
+        saved = controller.state
+        try:
+            sim = Simulator(
+                plant, controller, reference, duration, dt=dt, substeps=substeps, q0=q0,
+                v0=v0, dhat0=dhat0, velocity_bound=bound,
+            )  # fmt: skip
+            return sim.run()
+        finally:  # the run drove the controller's own step: give it its state back
+            controller._kernel.z[:] = saved
+    raise InvalidParameterError(f"mode must be 'continuous' or 'sampled', got {mode!r}")
+
+
+def _prepare(plant, controller, reference, duration, q0, v0, velocity_bound, mode):
+    """The checks both modes share; (plant, duration, r(0), q0, v0, bound, info)."""
     if isinstance(plant, RobotModel):
         plant = Plant(plant)
     if not isinstance(plant, Plant):
@@ -115,7 +152,13 @@ def simulate(
         if velocity_bound is None
         else check.gain(velocity_bound, plant.nv, "velocity_bound")
     )
-    x0 = controller.initial_state(q0, v0, dhat0)
+    if np.any(np.abs(v0) > bound):
+        j = int(np.argmax(np.abs(v0) > bound))
+        raise InvalidParameterError(
+            f"v0 of joint {plant.robot.joint_names[j]!r} is {v0[j]:.3g} rad/s, past the"
+            f" divergence bound {bound[j]:.3g} rad/s (velocity_bound): the run would diverge"
+            " at t = 0"
+        )
     info = {
         "robot": plant.robot.name,
         "nominal": controller.robot.name,
@@ -123,26 +166,18 @@ def simulate(
         "mode": mode,
         "duration": duration,
     }
-    if mode == "continuous":
-        rec = check.positive_scalar(record_dt if record_dt is not None else 1e-3, "record_dt")
-        info.update(rtol=rtol, atol=atol, method=method, record_dt=rec)
-        return _continuous(
-            plant, controller, reference, duration, q0, v0, x0, rec, rtol, atol, method,
-            max_step, bound, info,
-        )  # fmt: skip
-    if mode == "sampled":
-        dt = check.positive_scalar(dt, "dt")
-        if dt > duration:
-            raise InvalidParameterError(f"dt ({dt} s) must not exceed duration ({duration} s)")
-        if substeps is None:
-            substeps = max(1, int(np.ceil(dt / 2.5e-4 - 1e-9)))
-        elif not isinstance(substeps, int | np.integer) or substeps < 1:
-            raise InvalidParameterError(f"substeps must be an integer >= 1, got {substeps!r}")
-        info.update(dt=dt, substeps=int(substeps))
-        return _sampled(
-            plant, controller, reference, duration, q0, v0, x0, dt, int(substeps), bound, info
-        )
-    raise InvalidParameterError(f"mode must be 'continuous' or 'sampled', got {mode!r}")
+    return plant, duration, r0, q0, v0, bound, info
+
+
+def _sampling(dt: object, substeps: object, duration: float) -> tuple[float, int]:
+    dt = check.positive_scalar(dt, "dt")
+    if dt > duration:
+        raise InvalidParameterError(f"dt ({dt} s) must not exceed duration ({duration} s)")
+    if substeps is None:
+        substeps = max(1, int(np.ceil(dt / DEFAULT_SUBSTEP - 1e-9)))
+    elif not isinstance(substeps, int | np.integer) or substeps < 1:
+        raise InvalidParameterError(f"substeps must be an integer >= 1, got {substeps!r}")
+    return dt, int(substeps)
 
 
 def _reference(reference: ReferenceLike, t: float, plant: Plant) -> Reference:
@@ -159,7 +194,9 @@ def _reference(reference: ReferenceLike, t: float, plant: Plant) -> Reference:
 
 
 class _Recorder:
-    """Rows of a Result, preallocated; d is computed from the nominal model (EQUATIONS §1)."""
+    """Rows of a Result, preallocated; d is computed from the nominal model (EQUATIONS §1).
+
+    Used by the continuous mode, which records at chosen instants."""
 
     def __init__(self, n: int, plant: Plant, controller: Controller) -> None:
         nq, nv = plant.nq, plant.nv
@@ -172,11 +209,12 @@ class _Recorder:
         self.tau = np.empty((n, nv))
         self.d = np.empty((n, nv))
         self.dhat = np.empty((n, nv))
+        self.saturated = np.zeros((n, nv), dtype=bool)
         self.n = 0
         self._nominal = controller.robot.model
         self._ndata = self._nominal.createData()
 
-    def add(self, t, q, v, ref, tau, a, dhat) -> None:
+    def add(self, t, q, v, ref, tau, a, dhat, saturated) -> None:
         k = self.n
         self.t[k] = t
         self.q[k] = q
@@ -188,6 +226,7 @@ class _Recorder:
         # d = τ − M_n a − C_n v − G_n: what the nominal model misses (paper (3), (4))
         self.d[k] = tau - pin.rnea(self._nominal, self._ndata, q, v, a)
         self.dhat[k] = dhat
+        self.saturated[k] = saturated
         self.n = k + 1
 
     def result(self, diverged: bool, reason: str, info: dict) -> Result:
@@ -196,7 +235,7 @@ class _Recorder:
             t=self.t[:n].copy(), q=self.q[:n].copy(), v=self.v[:n].copy(),
             q_d=self.q_d[:n].copy(), v_d=self.v_d[:n].copy(), E=self.E[:n].copy(),
             tau=self.tau[:n].copy(), d=self.d[:n].copy(), dhat=self.dhat[:n].copy(),
-            diverged=diverged, reason=reason, info=info,
+            diverged=diverged, reason=reason, info=info, saturated=self.saturated[:n].copy(),
         )  # fmt: skip
 
 
@@ -215,54 +254,427 @@ def _diverged(
     return ""
 
 
-def _sampled(plant, controller, reference, duration, q0, v0, x0, dt, substeps, bound, info):
-    n_steps = round(duration / dt)
-    rec = _Recorder(n_steps + 1, plant, controller)
-    model = plant.model
-    same_space = plant.nq == plant.nv
-    noise = plant.sensor_noise
-    rng = np.random.default_rng(plant.seed)
-    h = dt / substeps
-    q, v, x = q0.copy(), v0.copy(), x0.copy()
-    accel = plant.acceleration
-    names = plant.robot.joint_names
+#: Longest plant step of the sampled mode's default ``substeps`` [s]: RK4 at 0.25 ms
+#: keeps the energy of a passive arm to 1e-6 over 2 s (tests/test_simulate.py).
+DEFAULT_SUBSTEP = 2.5e-4
+
+#: Up to this nv the RK4 stages are (coefficients ⊗ I)·(flattened table) products.
+_FLAT_STAGES_MAX_NV = 10
+
+
+class _Stack:
+    """One of the integrator's two tables: rows q, v, a₁…a₄ (same q and v spaces)."""
+
+    __slots__ = ("A", "a1", "a2", "a3", "a4", "q", "qv", "qv2", "v")
+
+    def __init__(self, nv: int) -> None:
+        self.A = np.zeros((6, nv))
+        self.q, self.v, self.a1, self.a2, self.a3, self.a4 = list(self.A)
+        self.qv2 = self.A[:2]
+        self.qv = self.A[:2].reshape(-1)
+
+
+class Simulator:
+    """The sampled closed loop, one control period per `step` (``simulate``'s
+    ``mode="sampled"``, which builds one and calls `run`).
+
+    Each period: the reference at t_k = k·dt (sampled for the whole run when the
+    simulator is built: q_d, v_d are the `Result`'s own arrays), the controller's
+    `Controller.step` on the measured state (with the plant's sensor noise, if any) —
+    the same object and code a real loop runs —, the plant's torque limits, a check that
+    the state is finite (the controller's step reports it) and within
+    ``velocity_bound`` (Σ v_j² ≤ min_j bound_j², else the joint-wise test), the row of
+    the `Result`, then the plant integrated over dt by ``substeps`` RK4 steps with τ
+    held (zero-order hold).
+
+    The integrator keeps q, v and the four stage accelerations a₁…a₄ as the rows of one
+    table, so that every RK4 stage state — and the new state — is a single small
+    matrix product (RK4 on q̈ = a(q, q̇) written in Nyström form:
+    q₂ = q + h/2 v, v₂ = v + h/2 a₁; q₃ = q + h/2 v + h²/4 a₁, v₃ = v + h/2 a₂;
+    q₄ = q + h v + h²/2 a₂, v₄ = v + h a₃; q⁺ = q + h v + h²/6 (a₁ + a₂ + a₃),
+    v⁺ = v + h/6 (a₁ + 2a₂ + 2a₃ + a₄), the classical RK4 of the first-order system).
+    The recorded d = τ − M_n a − C_n v − G_n reuses the controller's M_n, C_n, G_n at the
+    true state when there is no sensor noise (else one ``rnea`` of the nominal model).
+
+    Parameters are those of `simulate`'s sampled mode; ``warn`` emits the
+    `dobc.gains.stability_warnings` first, as `simulate` does. Building a simulator
+    resets the controller (`Controller.reset` at q0, v0, dhat0), and each `step`
+    advances the controller's own state.
+    """
+
+    def __init__(
+        self,
+        plant: Plant | RobotModel,
+        controller: Controller,
+        reference: ReferenceLike,
+        duration: float,
+        *,
+        dt: float = 1e-3,
+        substeps: int | None = None,
+        q0: np.ndarray | None = None,
+        v0: np.ndarray | None = None,
+        dhat0: np.ndarray | None = None,
+        velocity_bound: float | np.ndarray | None = None,
+        warn: bool = False,
+    ) -> None:
+        plant, duration, r0, q0, v0, bound, info = _prepare(
+            plant, controller, reference, duration, q0, v0, velocity_bound, "sampled"
+        )
+        dt, substeps = _sampling(dt, substeps, duration)
+        if warn:
+            from .gains import DOBCStabilityWarning, stability_warnings
+
+            for message in stability_warnings(controller, dt):
+                warnings.warn(message, DOBCStabilityWarning, stacklevel=2)
+        info.update(dt=dt, substeps=substeps)
+        self.plant, self.controller, self.dt, self.substeps = plant, controller, dt, substeps
+        self.duration = duration
+        self.info = info
+        self._bound = bound
+        nq, nv = plant.nq, plant.nv
+        self._n_steps = round(duration / dt)
+        N = self._n_steps + 1
+        # the reference at every sample instant, up front: q_d, v_d go straight into the
+        # Result; a reference that turns non-finite ends the run there
+        self._qd, self._vd, self._ad = np.empty((N, nq)), np.empty((N, nv)), np.empty((N, nv))
+        self._qd[0], self._vd[0], self._ad[0] = r0
+        try:
+            for k in range(1, N):
+                self._qd[k], self._vd[k], self._ad[k] = reference(k * dt)
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, InvalidParameterError):
+                raise
+            raise InvalidParameterError(
+                f"reference(t) at t = {k * dt:g} s must return (q_d, v_d, a_d) of sizes"
+                f" ({nq}, {nv}, {nv}): {exc}"
+            ) from exc
+        finite = np.isfinite(self._qd).all(1) & np.isfinite(self._vd).all(1)
+        finite &= np.isfinite(self._ad).all(1)
+        self._first_bad = int(np.argmin(finite)) if not finite.all() else N
+        controller.reset(q0, v0, dhat0)
+        self._kernel = controller._kernel
+        self._noise = plant.sensor_noise
+        self._rng = np.random.default_rng(plant.seed)
+        self._nominal_from_kernel = self._kernel.fast and self._noise is None
+        # the record
+        self._qv = np.empty((N, nq + nv))
+        self._rec = np.empty((N, REC_ROWS * nv))  # the kernel's record: τ, d̂, E, G_n, …
+        self._nom = None if self._nominal_from_kernel else np.empty((N, nv))  # rnea
+        limited = plant.torque_limit is not None or controller.torque_limit is not None
+        self._sat = np.zeros((N, nv), dtype=bool) if limited else None
+        self._n = 0
+        self._done = False
+        self.diverged = False
+        self.reason = ""
+        self._step, self._position = self._make_step(q0, v0)
+        self._step.__doc__ = Simulator.step.__doc__
+        self.step = self._step  # type: ignore[method-assign]  # the closure itself: no wrapper frame
+
+    # ------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Time of the next sample [s]."""
+        return self._position() * self.dt
+
+    @property
+    def done(self) -> bool:
+        """Whether the run has ended (to its duration, or diverged)."""
+        return self._done
+
+    def step(self) -> bool:
+        """One control period; False once the run has ended (then `result` has it all)."""
+        return self._step()
+
+    def run(self) -> Result:
+        """Step to the end and return the `Result`."""
+        step = self._step
+        while step():
+            pass
+        return self.result()
+
+    def result(self) -> Result:
+        """What was recorded so far."""
+        n = self._n if self._done else self._position()
+        nq, nv = self.plant.nq, self.plant.nv
+
+        def rec(row: int) -> np.ndarray:
+            return self._rec[:n, row * nv : (row + 1) * nv]
+
+        tau = rec(REC_TAU).copy()
+        if self._nom is None:  # d = τ − (G_n + M_n a + C_n v)
+            d = tau - (rec(REC_G) + rec(REC_MA) + rec(REC_CV))
+        else:
+            d = tau - self._nom[:n]
+        q = self._qv[:n, :nq].copy()
+        if self._noise is None:
+            E = rec(REC_E).copy()
+        elif nq == nv:  # the kernel's E was the measured one; the Result's is the true one
+            E = self._qd[:n] - q
+        else:
+            model = self.controller.robot.model
+            E = np.array(
+                [pin.difference(model, a, b) for a, b in zip(q, self._qd[:n], strict=True)]
+            )
+            E = E.reshape(n, nv)
+        return Result(
+            t=np.arange(n) * self.dt, q=q, v=self._qv[:n, nq:].copy(),
+            q_d=self._qd[:n].copy(), v_d=self._vd[:n].copy(), E=E, tau=tau, d=d,
+            dhat=rec(REC_DHAT).copy(), diverged=self.diverged,
+            reason=self.reason, info=dict(self.info),
+            saturated=None if self._sat is None else self._sat[:n].copy(),
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------
+    def _stop(self, k: int, reason: str) -> bool:
+        self._n = k
+        self._done = True
+        self.diverged = bool(reason)
+        self.reason = f"t = {k * self.dt:.6g} s: {reason}" if reason else ""
+        return False
+
+    def _make_step(
+        self, q0: np.ndarray, v0: np.ndarray
+    ) -> tuple[Callable[[], bool], Callable[[], int]]:
+        """The period as a closure over everything it touches (no attribute lookups)."""
+        plant, ctrl, kernel = self.plant, self.controller, self._kernel
+        nq, nv, dt, substeps = plant.nq, plant.nv, self.dt, self.substeps
+        h = dt / substeps
+        n_steps, first_bad = self._n_steps, self._first_bad
+        model, pdata = plant.model, plant.model.createData()
+        aba = pin.aba
+        rigid = plant.is_rigid_body
+        accel = plant.acceleration
+        nominal_model = ctrl.robot.model
+        ndata = nominal_model.createData()
+        rnea = pin.rnea
+        same_space = nq == nv
+        noise, rng = self._noise, self._rng
+        kstep, applied = kernel.step, kernel.applied
+        ktau, krecord = kernel.tau, kernel.record
+        kM, kC, kMa, kCv = kernel.M, kernel.C, kernel.Ma, kernel.Cv
+        from_kernel = self._nominal_from_kernel
+        ksat = kernel.saturated
+        plimit = plant.torque_limit
+        qd_tab, vd_tab, ad_tab = self._qd, self._vd, self._ad
+        qv_rec, rec, nom, sat_rec = self._qv, self._rec, self._nom, self._sat
+        bound, names = self._bound, plant.robot.joint_names
+        copyto, minimum, maximum = np.copyto, np.minimum, np.maximum
+        not_equal, logical_or = np.not_equal, np.logical_or
+        tau_cmd = np.zeros(nv)
+        psat = np.zeros(nv, dtype=bool)
+        stop = self._stop
+
+        # the state's checks, per period: the controller's step tells whether its input
+        # (the state, or the measured state) and its output are finite; and
+        # Σ v_j² ≤ min_j bound_j² implies every |v_j| ≤ bound_j (else the exact test)
+        v_safe = float(np.min(bound)) ** 2
+
+        # RK4 (Nyström form) stage and final coefficients on the rows q, v, a₁, a₂, a₃, a₄
+        h2 = h * h
+        C2 = np.array([[1, h / 2, 0, 0, 0, 0], [0, 1, h / 2, 0, 0, 0]], dtype=float)
+        C3 = np.array([[1, h / 2, h2 / 4, 0, 0, 0], [0, 1, 0, h / 2, 0, 0]], dtype=float)
+        C4 = np.array([[1, h, 0, h2 / 2, 0, 0], [0, 1, 0, 0, h, 0]], dtype=float)
+        CF = np.array(
+            [[1, h, h2 / 6, h2 / 6, h2 / 6, 0], [0, 1, h / 6, h / 3, h / 3, h / 6]], dtype=float
+        )
+        QV = np.zeros((2, nv))
+        qs, vs = QV[0], QV[1]
+        stacks = [_Stack(nv), _Stack(nv)]
+        # small arms: each stage as one matrix-vector product on the flattened table (the
+        # coefficients ⊗ I), cheaper than a tiny matrix-matrix product; else (2×6)·(6×nv)
+        flat = nv <= _FLAT_STAGES_MAX_NV
+        if flat:
+            eye = np.eye(nv)
+            C2, C3, C4, CF = (np.kron(c, eye) for c in (C2, C3, C4, CF))
+        QV_out = QV.reshape(-1) if flat else QV
+        # on a manifold (continuous joints) q has its own array and RK4 its own loop
+        if same_space:
+            stacks[0].q[:] = q0
+        qm_state = [q0.copy()]
+        stacks[0].v[:] = v0
+        # per stack: its table, rows, [q, v] (flat), [q, v, a₁] (flat), and the other's
+        # [q; v] (where a period's last substep writes the new state)
+        views = [
+            (X.A.reshape(-1) if flat else X.A, X.q, X.v, X.a1, X.a2, X.a3, X.a4, X.qv,
+             Y.qv if flat else Y.qv2, X.v.dot)
+            for X, Y in ((stacks[0], stacks[1]), (stacks[1], stacks[0]))
+        ]  # fmt: skip
+        tabulated_aba = same_space and rigid
+        C2d, C3d, C4d, CFd = C2.dot, C3.dot, C4.dot, CF.dot
+        kMd, kCd = (kM.dot, kC.dot) if from_kernel else (None, None)
+        k = 0
+        cur = 0
+
+        def classify(q, v, a) -> str:
+            reason = _diverged(q, v, kernel.z, bound, names)
+            if not reason and not (np.all(np.isfinite(ktau)) and np.all(np.isfinite(a))):
+                reason = "non-finite torque"
+            return reason
+
+        done = False
+
+        def finish(rows: int, reason: str) -> bool:
+            nonlocal done
+            done = True
+            return stop(rows, reason)
+
+        def step() -> bool:
+            nonlocal k, cur
+            if done:
+                return False
+            if k >= first_bad:
+                return finish(k, "non-finite reference")
+            A, q, v, a1, a2, a3, a4, qv, nxt, vdot = views[cur]
+            if not same_space:
+                q = qm_state[0]
+            if noise is None:
+                finite = kstep(q, v, qd_tab[k], vd_tab[k], ad_tab[k], dt, False) is not None
+            else:
+                dq = rng.normal(0.0, noise[0], nv)
+                qm = q + dq if same_space else pin.integrate(model, q, dq)
+                vm = v + rng.normal(0.0, noise[1], nv)
+                finite = kstep(qm, vm, qd_tab[k], vd_tab[k], ad_tab[k], dt, False) is not None
+            if plimit is not None:
+                copyto(tau_cmd, ktau)
+                minimum(ktau, plimit, out=ktau)
+                maximum(ktau, -plimit, out=ktau)
+                not_equal(ktau, tau_cmd, out=psat)
+                if psat.any():  # tell the observer (a₁'s row as scratch: τ applied)
+                    copyto(a1, ktau)
+                    copyto(ktau, tau_cmd)
+                    applied(a1)
+                    copyto(ktau, a1)
+            t = k * dt
+            a = aba(model, pdata, q, v, ktau) if rigid else accel(t, q, v, ktau)
+            copyto(a1, a)
+            if not (finite and vdot(v) <= v_safe):
+                reason = classify(q, v, a)
+                if reason:
+                    return finish(k, reason)
+            # the record
+            if same_space:
+                copyto(qv_rec[k], qv)
+            else:
+                qv_rec[k, :nq] = q
+                qv_rec[k, nq:] = v
+            if from_kernel:  # d = τ − (G_n + M_n a + C_n v), summed in `result`
+                kMd(a, kMa)
+                kCd(v, kCv)
+            else:
+                nom[k] = rnea(nominal_model, ndata, q, v, a)
+            copyto(rec[k], krecord)
+            if sat_rec is not None:
+                row = sat_rec[k]
+                if ksat is not None:
+                    row |= ksat
+                if plimit is not None:
+                    logical_or(row, psat, out=row)
+            if k == n_steps:
+                k += 1
+                return finish(k, "")
+            # the plant over one period, τ held (zero-order hold)
+            if tabulated_aba:
+                for s in range(substeps):
+                    if s:
+                        A, q, v, a1, a2, a3, a4, qv, nxt, vdot = views[cur]
+                        copyto(a1, aba(model, pdata, q, v, ktau))
+                    C2d(A, QV_out)
+                    copyto(a2, aba(model, pdata, qs, vs, ktau))
+                    C3d(A, QV_out)
+                    copyto(a3, aba(model, pdata, qs, vs, ktau))
+                    C4d(A, QV_out)
+                    copyto(a4, aba(model, pdata, qs, vs, ktau))
+                    CFd(A, nxt)
+                    cur ^= 1
+            elif same_space:
+                for s in range(substeps):
+                    ts = t + s * h
+                    if s:
+                        A, q, v, a1, a2, a3, a4, qv, nxt, vdot = views[cur]
+                        copyto(a1, accel(ts, q, v, ktau))
+                    C2d(A, QV_out)
+                    copyto(a2, accel(ts + h / 2, qs, vs, ktau))
+                    C3d(A, QV_out)
+                    copyto(a3, accel(ts + h / 2, qs, vs, ktau))
+                    C4d(A, QV_out)
+                    copyto(a4, accel(ts + h, qs, vs, ktau))
+                    CFd(A, nxt)
+                    cur ^= 1
+            else:
+                qn, vn = _rk4_manifold(model, accel, t, q, v, ktau, a, h, substeps)
+                qm_state[0] = qn
+                v[:] = vn
+            k += 1
+            return True
+
+        def step_common() -> bool:
+            # `step` for the common case — no sensor noise, nq = nv, no friction or external
+            # torque, no torque limit, a preallocated controller step — with its branches
+            # resolved once; the same operations in the same order
+            nonlocal k, cur
+            if done:
+                return False
+            if k >= first_bad:
+                return finish(k, "non-finite reference")
+            A, q, v, a1, a2, a3, a4, qv, nxt, vdot = views[cur]
+            finite = kstep(q, v, qd_tab[k], vd_tab[k], ad_tab[k], dt, False) is not None
+            a = aba(model, pdata, q, v, ktau)
+            copyto(a1, a)
+            if not (finite and vdot(v) <= v_safe):
+                reason = classify(q, v, a)
+                if reason:
+                    return finish(k, reason)
+            copyto(qv_rec[k], qv)
+            kMd(a, kMa)
+            kCd(v, kCv)
+            copyto(rec[k], krecord)
+            if k == n_steps:
+                k += 1
+                return finish(k, "")
+            for s in range(substeps):
+                if s:
+                    A, q, v, a1, a2, a3, a4, qv, nxt, vdot = views[cur]
+                    copyto(a1, aba(model, pdata, q, v, ktau))
+                C2d(A, QV_out)
+                copyto(a2, aba(model, pdata, qs, vs, ktau))
+                C3d(A, QV_out)
+                copyto(a3, aba(model, pdata, qs, vs, ktau))
+                C4d(A, QV_out)
+                copyto(a4, aba(model, pdata, qs, vs, ktau))
+                CFd(A, nxt)
+                cur ^= 1
+            k += 1
+            return True
+
+        def position() -> int:
+            return k
+
+        common = (
+            noise is None and tabulated_aba and plimit is None and from_kernel
+            and sat_rec is None
+        )  # fmt: skip
+        return (step_common if common else step), position
+
+
+def _rk4_manifold(model, accel, t, q, v, tau, a, h, substeps):
+    """RK4 over one period on a configuration manifold (continuous joints: nq ≠ nv)."""
 
     def advance(q, dq):
-        return q + dq if same_space else pin.integrate(model, q, dq)
+        return pin.integrate(model, q, dq)
 
-    for k in range(n_steps + 1):
-        t = k * dt
-        ref = reference(t)
-        if noise is not None:
-            qm = advance(q, rng.normal(0.0, noise[0], plant.nv))
-            vm = v + rng.normal(0.0, noise[1], plant.nv)
-        else:
-            qm, vm = q, v
-        tau = plant.saturate(controller._torque(qm, vm, ref.q, ref.v, ref.a, x))
-        a = accel(t, q, v, tau)
-        reason = _diverged(q, v, x, bound, names) or (
-            "" if np.all(np.isfinite(tau)) and np.all(np.isfinite(a)) else "non-finite torque"
-        )
-        if reason:
-            return rec.result(True, f"t = {t:.6g} s: {reason}", info)
-        rec.add(t, q, v, ref, tau, a, controller._estimate(qm, vm, x))
-        if k == n_steps:
-            break
-        if x.size:
-            x = x + dt * controller._state_derivative(qm, vm, ref.q, ref.v, ref.a, x, tau)
-        # the plant over one control period, τ held (zero-order hold), RK4
-        for s in range(substeps):
-            ts = t + s * h
-            a1 = a if s == 0 else accel(ts, q, v, tau)
-            v2 = v + 0.5 * h * a1
-            a2 = accel(ts + 0.5 * h, advance(q, 0.5 * h * v), v2, tau)
-            v3 = v + 0.5 * h * a2
-            a3 = accel(ts + 0.5 * h, advance(q, 0.5 * h * v2), v3, tau)
-            v4 = v + h * a3
-            a4 = accel(ts + h, advance(q, h * v3), v4, tau)
-            q = advance(q, (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4))
-            v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return rec.result(False, "", info)
+    v = v.copy()
+    for s in range(substeps):
+        ts = t + s * h
+        a1 = a if s == 0 else accel(ts, q, v, tau)
+        v2 = v + 0.5 * h * a1
+        a2 = accel(ts + 0.5 * h, advance(q, 0.5 * h * v), v2, tau)
+        v3 = v + 0.5 * h * a2
+        a3 = accel(ts + 0.5 * h, advance(q, 0.5 * h * v2), v3, tau)
+        v4 = v + h * a3
+        a4 = accel(ts + h, advance(q, h * v3), v4, tau)
+        q = advance(q, (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4))
+        v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return q, v
 
 
 def _continuous(
@@ -284,6 +696,9 @@ def _continuous(
         tau = plant.saturate(controller._torque(q, v, ref.q, ref.v, ref.a, x))
         a = plant.acceleration(t, q, v, tau)
         return q, v, x, ref, tau, a
+
+    def saturated(q, v, x, ref, tau):  # the controller's limit or the plant's clipped τ
+        return controller._torque_raw(q, v, ref.q, ref.v, ref.a, x) != tau
 
     def rhs(t, y):
         q, v, x, ref, tau, a = evaluate(t, y)
@@ -307,18 +722,21 @@ def _continuous(
             rhs, (0.0, duration), y0, method=method, t_eval=t_eval, rtol=rtol, atol=atol,
             events=blown_up, **kwargs,
         )  # fmt: skip
-    rec = _Recorder(sol.t.size, plant, controller)
+    sol_t = np.asarray(sol.t, dtype=float)  # a list when the first step already failed
+    rec = _Recorder(sol_t.size, plant, controller)
+    limited = plant.torque_limit is not None or controller.torque_limit is not None
     reason = ""
-    for i, t in enumerate(sol.t):
+    for i, t in enumerate(sol_t):
         y = sol.y[:, i]
         if not np.all(np.isfinite(y)):
             reason = f"t = {t:.6g} s: non-finite state"
             break
         q, v, x, ref, tau, a = evaluate(t, y)
-        rec.add(t, q, v, ref, tau, a, controller._estimate(q, v, x))
+        sat = saturated(q, v, x, ref, tau) if limited else False
+        rec.add(t, q, v, ref, tau, a, controller._estimate(q, v, x), sat)
     diverged = bool(reason) or sol.status != 0
     if not reason and sol.status == 1:
-        t_ev = sol.t_events[0][0] if sol.t_events and sol.t_events[0].size else sol.t[-1]
+        t_ev = sol.t_events[0][0] if sol.t_events and sol.t_events[0].size else sol_t[-1]
         y_ev = sol.y_events[0][0] if sol.y_events and len(sol.y_events[0]) else None
         why = (
             _diverged(
@@ -333,5 +751,6 @@ def _continuous(
         )
         reason = f"t = {t_ev:.6g} s: {why or 'velocity past its bound'}"
     elif not reason and sol.status == -1:
-        reason = f"integrator failed at t = {sol.t[-1] if sol.t.size else 0.0:.6g} s: {sol.message}"
+        t_fail = sol_t[-1] if sol_t.size else 0.0
+        reason = f"integrator failed at t = {t_fail:.6g} s: {sol.message}"
     return rec.result(diverged, reason, info)

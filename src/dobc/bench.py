@@ -1,0 +1,328 @@
+"""`dobc bench`: per-call timings beside the Pinocchio floor they cannot avoid.
+
+For each robot, measured in the same run, each figure the median over batches of its
+per-call time (``time.perf_counter_ns`` around a batch of calls, after a warm-up; the
+batches of all the figures of a robot interleaved, so that a busy machine slows them
+alike):
+
+(a) ``floor_step_us``: the floor of a controller step — ``crba`` +
+    ``computeCoriolisMatrix`` + ``computeGeneralizedGravity`` on the nominal model;
+(b) ``controller_step_us``: `Controller.step` of each controller of `CONTROLLERS`, built
+    by `dobc.compare.make_controller` with `dobc.default_gains` at 1 kHz;
+(c) ``sim_step_us``: one `dobc.simulate.Simulator.step` — the damped DOB's step, the
+    plant's RK4 over the period (``substeps`` × 4 ``aba``), the record — on a rigid true
+    plant (masses × 1.2, no friction, no external torque: its acceleration is ``aba``
+    alone, so (d) is all it cannot avoid);
+(d) ``sim_floor_us``: (a) + 4 · substeps · (one ``aba`` on the true plant);
+
+and ``realtime_factor``: simulated time over wall time of a whole `dobc.simulate` of
+that scenario at 1 kHz (reference sampling, setup and the `Result` included). The
+table adds what is not in the JSON: ``aba``, the same step with the friction of
+`dobc.scenarios.default_friction` (its ``nonLinearEffects`` and numpy per stage), and
+one sample of the reference.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .compare import make_controller
+from .controllers import Controller
+from .errors import InvalidParameterError
+from .gains import DOBCStabilityWarning
+from .plant import Plant
+from .robot import RobotModel
+from .scenarios import default_friction, exercising_reference, load_robot, robot_label
+from .simulate import Simulator, simulate
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_ROBOTS",
+    "SIM_CONTROLLER",
+    "RobotBench",
+    "bench",
+    "markdown",
+    "to_json",
+    "write_json",
+]
+
+#: The robots of a plain ``dobc bench``: the paper's arm, a 6- and a 7-DOF arm and a
+#: fixed-base model with nv ≥ 12 (Baxter: head, two 7-DOF arms, four gripper fingers).
+DEFAULT_ROBOTS: tuple[str, ...] = ("two_link", "ur5", "panda", "baxter")
+
+#: (controller, observer) timed in (b), the JSON's ``controller_step_us`` keys in order.
+CONTROLLERS: tuple[tuple[str, str], ...] = (
+    ("paper", "paper"),
+    ("damped_dob", "paper"),
+    ("computed_torque", "ndob"),
+    ("pd_plus", "ndob"),
+)
+
+#: The controller inside the simulation of (c).
+SIM_CONTROLLER = ("damped_dob", "paper")
+
+CONTROL_PERIOD = 1e-3  # [s]
+
+
+@dataclass
+class RobotBench:
+    """The figures of one robot [µs per call]; `to_json` gives the issue's schema."""
+
+    robot: str
+    nv: int
+    floor_step_us: float
+    controller_step_us: dict[str, float]
+    sim_step_us: float
+    sim_floor_us: float
+    realtime_factor: float
+    aba_us: float = float("nan")
+    aba_calls: int = 0
+    sim_friction_us: float = float("nan")
+    reference_us: float = float("nan")
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def controller_ratios(self) -> dict[str, float]:
+        """b / a per controller."""
+        return {k: v / self.floor_step_us for k, v in self.controller_step_us.items()}
+
+    @property
+    def sim_ratio(self) -> float:
+        """c / d."""
+        return self.sim_step_us / self.sim_floor_us
+
+
+def _timer(fn: Callable[[], object], calls: int) -> Callable[[], float]:
+    """A batch of ``calls`` calls of ``fn``: returns µs per call."""
+
+    def batch() -> float:
+        start = time.perf_counter_ns()
+        for _ in range(calls):
+            fn()
+        return (time.perf_counter_ns() - start) / calls / 1e3
+
+    return batch
+
+
+def _medians(batches: dict[str, Callable[[], float]], repeats: int) -> dict[str, float]:
+    """Each batch once as warm-up, then ``repeats`` rounds of all of them interleaved."""
+    for b in batches.values():
+        b()
+    times: dict[str, list[float]] = {k: [] for k in batches}
+    for _ in range(repeats):
+        for k, b in batches.items():
+            times[k].append(b())
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def _simulator_steps(sim: Simulator) -> Callable[[], object]:
+    step = sim.step
+
+    def one() -> None:
+        if not step():
+            raise RuntimeError(f"the bench simulation ended early: {sim.reason or 'too short'}")
+
+    return one
+
+
+def bench_robot(
+    spec: str,
+    *,
+    calls: int = 400,
+    sim_calls: int = 100,
+    repeats: int = 21,
+    robot: RobotModel | None = None,
+) -> RobotBench:
+    """The figures of one robot (a name or URDF path, as `dobc.scenarios.load_robot`)."""
+    dt = CONTROL_PERIOD
+    nominal = robot if robot is not None else load_robot(spec)
+    true = nominal.perturbed(mass_scale=1.2, name=f"{nominal.name} (bench plant)")
+    reference = exercising_reference(nominal)
+    t0 = 0.5
+    r = reference(t0)
+    q, v = nominal.integrate(r.q, np.full(nominal.nv, 1e-3)), r.v + 1e-2
+    q_d, v_d, a_d = r.q, r.v, r.a
+
+    m, d = nominal.model, nominal.model.createData()
+    pm, pd = true.model, true.model.createData()
+    tau = nominal.gravity(q)
+    crba, coriolis, gravity, aba = (
+        pin.crba, pin.computeCoriolisMatrix, pin.computeGeneralizedGravity, pin.aba
+    )  # fmt: skip
+
+    def floor() -> None:
+        crba(m, d, q)
+        coriolis(m, d, q, v)
+        gravity(m, d, q)
+
+    batches = {"floor": _timer(floor, calls), "aba": _timer(lambda: aba(pm, pd, q, v, tau), calls)}
+    controllers: dict[str, Controller] = {}
+    for name, obs in CONTROLLERS:
+        c = make_controller(name, obs, nominal, dt)
+        c.reset(q, v)
+        controllers[name] = c
+        batches[name] = _timer(
+            lambda step=c.step: step(q, v, q_d, v_d, a_d, dt), calls
+        )  # fmt: skip
+    batches["reference"] = _timer(lambda: reference(t0), calls)
+
+    n_sim = (repeats + 1) * sim_calls + 1
+    sims = {}
+    for key, plant in (
+        ("sim", Plant(true)),
+        ("sim_friction", Plant(true, friction=default_friction(nominal))),
+    ):
+        ctrl = make_controller(*SIM_CONTROLLER, nominal, dt)
+        sim = Simulator(plant, ctrl, reference, (n_sim + 1) * dt, dt=dt)
+        sims[key] = sim
+        batches[key] = _timer(_simulator_steps(sim), sim_calls)
+    substeps = sims["sim"].substeps
+    med = _medians(batches, repeats)
+
+    # the real-time factor: whole runs of simulate, as a user calls it
+    ctrl = make_controller(*SIM_CONTROLLER, nominal, dt)
+    duration, walls = 1.0, []
+    for _ in range(3):
+        start = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DOBCStabilityWarning)
+            result = simulate(Plant(true), ctrl, reference, duration, mode="sampled", dt=dt)
+        walls.append(time.perf_counter() - start)
+    if result.diverged:
+        raise RuntimeError(f"the bench simulation of {spec} diverged: {result.reason}")
+
+    aba_calls = 4 * substeps
+    return RobotBench(
+        robot=robot_label(spec),
+        nv=nominal.nv,
+        floor_step_us=med["floor"],
+        controller_step_us={name: med[name] for name, _ in CONTROLLERS},
+        sim_step_us=med["sim"],
+        sim_floor_us=med["floor"] + aba_calls * med["aba"],
+        realtime_factor=duration / float(np.median(walls)),
+        aba_us=med["aba"],
+        aba_calls=aba_calls,
+        sim_friction_us=med["sim_friction"],
+        reference_us=med["reference"],
+        extra={
+            "substeps": substeps,
+            "fast_path": {k: c._kernel.fast for k, c in controllers.items()},
+        },
+    )
+
+
+def bench(
+    robots: Sequence[str] = DEFAULT_ROBOTS,
+    *,
+    quick: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> list[RobotBench]:
+    """`bench_robot` for each robot; ``quick``: few calls (a check that it runs, not a
+    measurement)."""
+    if isinstance(robots, str):
+        robots = [robots]
+    robots = list(robots)
+    if not robots:
+        raise InvalidParameterError("robots must name at least one robot")
+    # everything that can refuse a robot (unknown name, floating base, gains) before any
+    # measurement or output
+    loaded = [(spec, load_robot(spec)) for spec in robots]
+    for _, robot in loaded:
+        for name, obs in (*CONTROLLERS, SIM_CONTROLLER):
+            make_controller(name, obs, robot, CONTROL_PERIOD)
+        exercising_reference(robot)
+        robot.perturbed(mass_scale=1.2)
+    kw = {"calls": 20, "sim_calls": 10, "repeats": 3} if quick else {}
+    out = []
+    for spec, robot in loaded:
+        if progress:
+            progress(f"{robot_label(spec)} (nv = {robot.nv})")
+        out.append(bench_robot(spec, robot=robot, **kw))
+    return out
+
+
+def to_json(results: Sequence[RobotBench]) -> dict:
+    """The issue's schema: {"robots": [{"robot", "nv", "floor_step_us", ...}, ...]}."""
+    return {
+        "robots": [
+            {
+                "robot": r.robot,
+                "nv": r.nv,
+                "floor_step_us": r.floor_step_us,
+                "controller_step_us": dict(r.controller_step_us),
+                "sim_step_us": r.sim_step_us,
+                "sim_floor_us": r.sim_floor_us,
+                "realtime_factor": r.realtime_factor,
+            }
+            for r in results
+        ]
+    }
+
+
+def write_json(results: Sequence[RobotBench], path: str | os.PathLike[str]) -> Path:
+    """Write `to_json` to ``path`` (its folder created if missing), whole or not at all."""
+    from . import _io
+
+    p = _io.check_output_path(path, "--json", folder=False)
+    if not p.parent.exists():
+        _io.output_dir(p.parent, "--json")
+    return _io.write_json(p, to_json(results))
+
+
+def markdown(results: Sequence[RobotBench]) -> str:
+    """The table of `dobc bench`, with the ratios and how they grow with nv."""
+    names = [name for name, _ in CONTROLLERS]
+    head = (
+        "| robot | nv | floor (a) | "
+        + " | ".join(f"{n}+{o} (b/a)" for n, o in CONTROLLERS)
+        + " | sim step (c) | sim floor (d) | c/d | real time × | aba | friction step | ref |"
+    )
+    sep = "|" + "---|" * (head.count("|") - 1)
+    rows = []
+    for r in sorted(results, key=lambda r: r.nv):
+        ratios = r.controller_ratios
+        cells = [f"{r.controller_step_us[n]:.2f} ({ratios[n]:.2f}×)" for n in names]
+        rows.append(
+            f"| {r.robot} | {r.nv} | {r.floor_step_us:.2f} | "
+            + " | ".join(cells)
+            + f" | {r.sim_step_us:.1f} | {r.sim_floor_us:.1f} | {r.sim_ratio:.2f}× |"
+            f" {r.realtime_factor:.1f} | {r.aba_us:.2f} × {r.aba_calls} |"
+            f" {r.sim_friction_us:.1f} | {r.reference_us:.2f} |"
+        )
+    lines = [
+        "Median µs per call. (a) crba + computeCoriolisMatrix + computeGeneralizedGravity;"
+        " (b) Controller.step, observer after the +; (c) one Simulator.step of damped_dob+paper"
+        " on a rigid plant (no friction: aba only), its 4·substeps aba in (d) = (a) + aba;"
+        " real time × = simulated / wall time of a whole dobc.simulate at 1 kHz;"
+        " friction step = (c) with Karnopp friction; ref = one sample of the reference.",
+        "",
+        head,
+        sep,
+        *rows,
+    ]
+    if len(results) >= 2:
+        lo, hi = min(results, key=lambda r: r.nv), max(results, key=lambda r: r.nv)
+        worst = max(max(r.controller_ratios.values()) for r in (lo, hi))
+        lines += [
+            "",
+            f"From {lo.robot} (nv = {lo.nv}) to {hi.robot} (nv = {hi.nv}): the floor grows"
+            f" {hi.floor_step_us / lo.floor_step_us:.1f}×, the controller steps"
+            f" {_growth(lo, hi, names)}, the simulation step"
+            f" {hi.sim_step_us / lo.sim_step_us:.1f}× (its floor"
+            f" {hi.sim_floor_us / lo.sim_floor_us:.1f}×); the worst b/a of the two is"
+            f" {worst:.2f}×.",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def _growth(lo: RobotBench, hi: RobotBench, names: Sequence[str]) -> str:
+    g = [hi.controller_step_us[n] / lo.controller_step_us[n] for n in names]
+    return f"{min(g):.1f}–{max(g):.1f}×"

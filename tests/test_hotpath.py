@@ -1,0 +1,424 @@
+"""The preallocated hot paths: `Controller.step` and the sampled `Simulator`.
+
+Oracles: the continuous-time pieces (`Controller.torque`, `state_derivative`), which are
+the law and the observer written plainly, and a classical RK4 written here; and
+tracemalloc for "allocates nothing that grows" (no timings: that is `dobc bench`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import pickle
+import tracemalloc
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import dobc
+import dobc.controllers as dc
+from dobc import compare
+from dobc.controllers import (
+    ComputedTorqueController,
+    DampedDOBController,
+    PaperDOBController,
+    PDPlusController,
+)
+from dobc.gains import DOBCStabilityWarning, joint_space_gains
+from dobc.observers import PaperObserver
+from dobc.simulate import Simulator
+
+BENCH_CONTROLLERS = [("paper", "paper"), ("damped_dob", "paper"), ("computed_torque", "ndob"),
+                     ("pd_plus", "ndob")]  # fmt: skip
+
+
+def _controllers(robot, limit=None):
+    """Every law × observer, per-joint gains, uniform and per-joint observer gains."""
+    q = robot.reference_configuration
+    kp, kd = joint_space_gains(robot, np.linspace(15.0, 25.0, robot.nv), 0.8, q)
+    bw = np.linspace(8.0, 30.0, robot.nv)
+    kw = {"torque_limit": limit}
+    return {
+        "paper": PaperDOBController.from_bandwidth(robot, kp + 2.0, bw, **kw),
+        "paper/none": PaperDOBController.from_bandwidth(robot, kp + 2.0, bw, observer=False, **kw),
+        "damped/paper": DampedDOBController(robot, kp, kd, bw, **kw),
+        "damped/paper-uniform": DampedDOBController(robot, kp, kd, 12.0, **kw),
+        "damped/ndob": DampedDOBController(robot, kp, kd, bw, observer="ndob", **kw),
+        "damped/none": DampedDOBController(robot, kp, kd, observer=None, **kw),
+        "damped/inconsistent-paper": DampedDOBController(
+            robot, kp, kd, observer=PaperObserver(robot, bw, kp * 1.5, kd * 0.5), **kw
+        ),
+        "ct/ndob": ComputedTorqueController(
+            robot, 225.0, 30.0, observer="ndob", observer_bandwidth=12.0, **kw
+        ),
+        "ct/none": ComputedTorqueController(robot, 225.0, [30.0] * robot.nv, **kw),
+        "pd_plus/ndob": PDPlusController(
+            robot, kp, kd, observer="ndob", observer_bandwidth=bw, **kw
+        ),
+        "pd_plus/none": PDPlusController(robot, kp, kd, **kw),
+    }
+
+
+def _point(robot, seed):
+    rng = np.random.default_rng(seed)
+    return (
+        robot.random_configuration(rng),
+        rng.normal(size=robot.nv),
+        robot.random_configuration(rng),
+        rng.normal(size=robot.nv),
+        rng.normal(size=robot.nv),
+        rng.normal(size=robot.nv),
+    )
+
+
+def _close(a, b, scale=None):
+    scale = max(1.0, float(np.abs(b).max()) if scale is None else scale)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * scale)
+
+
+@pytest.fixture(params=["blocks", "scalar"])
+def combine(request, monkeypatch):
+    """Both ways the step forms its outputs: per-joint diagonal blocks, or (as above
+    `_BLOCK_PRODUCT_MAX_NV` joints) scalar blocks after a small product."""
+    if request.param == "scalar":
+        monkeypatch.setattr(dc, "_BLOCK_PRODUCT_MAX_NV", 0)
+    return request.param
+
+
+@pytest.mark.parametrize("robot_name", ["two_link", "panda", "kinova"])
+@pytest.mark.parametrize("limit", [None, 0.5], ids=["free", "saturating"])
+def test_step_is_the_torque_then_explicit_euler(robot_name, limit, combine, request):
+    """Each law × observer: `step` returns `torque` at the state held, and moves the state
+    by dt · `state_derivative` at the torque it returned (the saturated one)."""
+    robot = request.getfixturevalue(robot_name)
+    for name, ctrl in _controllers(robot, limit).items():
+        fast = ctrl._kernel.fast
+        assert fast == (name != "damped/inconsistent-paper" or combine == "blocks"), name
+        for seed in range(3):
+            q, v, q_d, v_d, a_d, dhat0 = _point(robot, seed)
+            ctrl.reset(q, v, dhat0 if ctrl.observer is not None else None)
+            x0 = ctrl.state
+            for dt in (1e-3, 2.5e-4):  # the coefficients follow dt
+                tau = ctrl.step(q, v, q_d, v_d, a_d, dt).copy()
+                expected = ctrl.torque(q, v, q_d, v_d, a_d, x0)
+                _close(tau, expected)
+                xdot = ctrl.state_derivative(q, v, q_d, v_d, a_d, x0, expected)
+                if x0.size:
+                    scale = np.abs(x0).max() + dt * np.abs(xdot).max()
+                    _close(ctrl.state, x0 + dt * xdot, scale)
+                if limit is not None and seed == 0:
+                    saturated = ctrl._kernel.saturated
+                    np.testing.assert_array_equal(saturated, np.abs(expected) >= limit)
+                x0 = ctrl.state
+
+
+def test_step_returns_a_read_only_buffer_and_allocates_nothing(panda):
+    ctrl = compare.make_controller("pd_plus", "ndob", panda, 1e-3)
+    q, v, q_d, v_d, a_d, _ = _point(panda, 1)
+    ctrl.reset(q, v)
+    tau = ctrl.step(q, v, q_d, v_d, a_d, 1e-3)
+    assert not tau.flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        tau[0] = 1.0
+    assert ctrl.step(q, v, q_d, v_d, a_d, 1e-3) is tau  # the same buffer, every call
+
+
+def test_views_of_pinocchio_data_follow_the_state(panda):
+    """The step reads M, C, G through views of its Data taken once: they must hold the
+    values at each new state (Pinocchio writes in place, never reallocates)."""
+    ctrl = compare.make_controller("damped_dob", "paper", panda, 1e-3)
+    k = ctrl._kernel
+    for seed in range(5):
+        q, v, q_d, v_d, a_d, _ = _point(panda, seed)
+        ctrl.step(q, v, q_d, v_d, a_d, 1e-3)
+        np.testing.assert_array_equal(k.M, panda.mass_matrix(q))
+        np.testing.assert_array_equal(k.C, panda.coriolis_matrix(q, v))
+        G = k.record[dc.REC_G * panda.nv : (dc.REC_G + 1) * panda.nv]
+        np.testing.assert_array_equal(G, panda.gravity(q))
+
+
+@pytest.mark.parametrize("controller, observer", BENCH_CONTROLLERS)
+def test_ten_thousand_steps_do_not_grow_memory(panda, controller, observer):
+    ctrl = compare.make_controller(controller, observer, panda, 1e-3)
+    q, v, q_d, v_d, a_d, _ = _point(panda, 2)
+    ctrl.reset(q, v)
+    step = ctrl.step
+    for _ in range(1000):
+        step(q, v, q_d, v_d, a_d, 1e-3)
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for _ in range(10_000):
+            step(q, v, q_d, v_d, a_d, 1e-3)
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert grown < 10_000, f"{grown} bytes after 10⁴ steps"
+
+
+def test_ten_thousand_simulation_steps_do_not_grow_memory(panda):
+    plant = dobc.Plant(panda.perturbed(mass_scale=1.2))
+    ctrl = compare.make_controller("damped_dob", "paper", panda, 1e-3)
+    ref = dobc.scenarios.exercising_reference(panda)
+    sim = Simulator(plant, ctrl, ref, 11.5, dt=1e-3)
+    for _ in range(500):
+        assert sim.step()
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for _ in range(10_000):
+            assert sim.step()
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert grown < 10_000, f"{grown} bytes after 10⁴ simulation steps"
+    assert not sim.diverged
+
+
+# ------------------------------------------------------------------ bad input
+ARGS = ["q", "v", "q_d", "v_d", "a_d"]
+
+
+@pytest.mark.parametrize("arg", ARGS)
+@pytest.mark.parametrize(
+    ("bad", "kind", "message"),
+    [
+        (np.zeros(3), dobc.DimensionError, "must have size 2, got shape \\(3,\\)"),
+        (np.zeros(1), dobc.DimensionError, "must have size 2, got shape \\(1,\\)"),
+        (np.zeros((2, 1)), dobc.DimensionError, "must have size 2, got shape \\(2, 1\\)"),
+        (0.5, dobc.DimensionError, "must have size 2, got shape \\(\\)"),
+        (np.array([0.0, np.nan]), dobc.InvalidParameterError, "must be finite"),
+        (np.array([np.inf, 0.0]), dobc.InvalidParameterError, "must be finite"),
+        (np.array([-np.inf, np.inf]), dobc.InvalidParameterError, "must be finite"),
+        ("ab", dobc.InvalidParameterError, "must be an array of 2 numbers"),
+    ],
+    ids=["size3", "size1", "column", "scalar", "nan", "inf", "inf-inf", "text"],
+)
+@pytest.mark.parametrize("controller, observer", BENCH_CONTROLLERS)
+def test_each_bad_input_is_named_and_leaves_the_state(
+    two_link, controller, observer, arg, bad, kind, message
+):
+    ctrl = compare.make_controller(controller, observer, two_link, 1e-3)
+    good = dict(zip(ARGS, _point(two_link, 3)[:5], strict=True))
+    ctrl.reset(good["q"], good["v"])
+    ctrl.step(*good.values(), 1e-3)
+    x = ctrl.state
+    with pytest.raises(kind, match=f"^{arg} {message}"):
+        ctrl.step(**{**good, arg: bad}, dt=1e-3)
+    np.testing.assert_array_equal(ctrl.state, x)
+
+
+def test_lists_and_integers_are_accepted_as_numbers(two_link):
+    ctrl = compare.make_controller("pd_plus", "ndob", two_link, 1e-3)
+    q, v, q_d, v_d, a_d, _ = _point(two_link, 4)
+    ctrl.reset(q, v)
+    x = ctrl.state
+    expected = ctrl.step(q, v, q_d, v_d, a_d, 1e-3).copy()
+    ctrl.reset(q, v)
+    tau = ctrl.step(list(q), list(v), list(q_d), v_d.tolist(), list(a_d), 1e-3)
+    np.testing.assert_array_equal(tau, expected)
+    ctrl.reset(np.zeros(2), np.zeros(2))
+    ints = np.array([1, 2])
+    assert np.all(np.isfinite(ctrl.step(ints, ints, ints, ints, ints, 1e-3)))
+    assert x.shape == (2,)
+
+
+def test_a_torque_that_overflows_is_refused(two_link):
+    ctrl = PDPlusController(two_link, 1e308, 0.0)
+    ctrl.reset(np.zeros(2), np.zeros(2))
+    with pytest.raises(dobc.InvalidParameterError, match="overflows float64"):
+        ctrl.step(np.zeros(2), np.zeros(2), np.full(2, 10.0), np.zeros(2), np.zeros(2), 1e-3)
+
+
+def test_a_custom_law_takes_the_generic_step(two_link):
+    class Gravity(PDPlusController):
+        def law(self, dyn, v, v_d, a_d, E, Edot):
+            return dyn.G + 3.0 * E
+
+    ctrl = Gravity(two_link, 1.0, 1.0, observer="ndob", observer_bandwidth=5.0)
+    assert not ctrl._kernel.fast
+    q, v, q_d, v_d, a_d, _ = _point(two_link, 5)
+    ctrl.reset(q, v)
+    tau = ctrl.step(q, v, q_d, v_d, a_d, 1e-3)
+    _close(tau, two_link.gravity(q) + 3.0 * (q_d - q))  # d̂ = 0 right after reset
+    with pytest.raises(dobc.DimensionError, match=r"^v_d must have size 2"):
+        ctrl.step(q, v, q_d, np.zeros(3), a_d, 1e-3)
+
+
+def test_a_controller_pickles_with_its_state(two_link):
+    ctrl = compare.make_controller("damped_dob", "paper", two_link, 1e-3)
+    q, v, q_d, v_d, a_d, _ = _point(two_link, 6)
+    ctrl.reset(q, v)
+    ctrl.step(q, v, q_d, v_d, a_d, 1e-3)
+    copy = pickle.loads(pickle.dumps(ctrl))
+    np.testing.assert_array_equal(copy.state, ctrl.state)
+    np.testing.assert_array_equal(
+        copy.step(q, v, q_d, v_d, a_d, 1e-3), ctrl.step(q, v, q_d, v_d, a_d, 1e-3)
+    )
+    assert copy._kernel.M is not ctrl._kernel.M
+
+
+# ------------------------------------------------------------- the simulator
+def _rk4_period(plant, q, v, tau, dt, substeps):
+    """Classical RK4 of (q, v)' = (v, a(q, v)), τ held (the obvious version)."""
+    h = dt / substeps
+
+    def f(y):
+        n = plant.nv
+        return np.concatenate([y[n:], plant.acceleration(0.0, y[:n], y[n:], tau)])
+
+    y = np.concatenate([q, v])
+    for _ in range(substeps):
+        k1 = f(y)
+        k2 = f(y + h / 2 * k1)
+        k3 = f(y + h / 2 * k2)
+        k4 = f(y + h * k3)
+        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return y[: plant.nv], y[plant.nv :]
+
+
+@pytest.mark.parametrize("flat", [True, False], ids=["flat-stages", "matrix-stages"])
+def test_the_tabulated_integrator_is_rk4(panda, flat, monkeypatch):
+    ds = importlib.import_module("dobc.simulate")  # (dobc.simulate is the function)
+    if not flat:
+        monkeypatch.setattr(ds, "_FLAT_STAGES_MAX_NV", 0)
+    plant = dobc.Plant(panda.perturbed(mass_scale=1.2))
+    ctrl = compare.make_controller("pd_plus", "ndob", panda, 1e-3)
+    ref = dobc.scenarios.exercising_reference(panda)
+    r = dobc.simulate(plant, ctrl, ref, 0.02, mode="sampled", dt=1e-3, substeps=3)
+    for k in range(r.t.size - 1):
+        q, v = _rk4_period(plant, r.q[k], r.v[k], r.tau[k], 1e-3, 3)
+        np.testing.assert_allclose(r.q[k + 1], q, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(r.v[k + 1], v, rtol=0, atol=1e-11)
+
+
+def test_simulate_equals_stepping_a_simulator_and_restores_the_controller(panda):
+    plant = dobc.Plant(panda.perturbed(mass_scale=1.2), torque_limit=5.0)
+    ref = dobc.scenarios.exercising_reference(panda)
+    ctrl = compare.make_controller("computed_torque", "ndob", panda, 1e-3)
+    q, v = _point(panda, 7)[:2]
+    ctrl.reset(q, v, np.ones(panda.nv))
+    held = ctrl.state
+    r = dobc.simulate(plant, ctrl, ref, 0.1, mode="sampled")
+    np.testing.assert_array_equal(ctrl.state, held)
+    sim = Simulator(
+        plant, compare.make_controller("computed_torque", "ndob", panda, 1e-3), ref, 0.1
+    )
+    steps = 0
+    while sim.step():
+        steps += 1
+    assert sim.done and steps == 100 and not sim.step()
+    assert sim.result() == r
+    assert r.saturated.any()  # the plant's limit bit: the record says where
+
+
+def test_sampled_simulate_warns_once_per_run_about_the_gains(two_link):
+    ctrl = PaperDOBController(two_link, 9000.0, 1000.0)
+    ref = dobc.two_link.paper_reference()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        dobc.simulate(two_link, ctrl, ref, 0.01, mode="sampled")
+    found = [w for w in caught if issubclass(w.category, DOBCStabilityWarning)]
+    assert len(found) == 1 and "no damping term" in str(found[0].message)
+    assert found[0].filename == __file__  # stacklevel: the caller's line
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        dobc.simulate(two_link, ctrl, ref, 0.01)  # continuous: no sampling to warn about
+
+
+def test_a_reference_that_turns_non_finite_ends_the_run_there(two_link):
+    ctrl = compare.make_controller("pd_plus", "ndob", two_link, 1e-3)
+    base = dobc.two_link.paper_reference()
+
+    def ref(t):
+        r = base(t)
+        return (r.q * np.nan, r.v, r.a) if t > 0.0495 else r
+
+    r = dobc.simulate(two_link, ctrl, ref, 0.1, mode="sampled")
+    assert r.diverged and r.reason == "t = 0.05 s: non-finite reference"
+    assert r.t.size == 50 and np.all(np.isfinite(r.q))
+
+
+def test_continuous_joints_and_sensor_noise_record_the_true_error(kinova):
+    plant = dobc.Plant(kinova, sensor_noise=(1e-4, 1e-3), seed=3)
+    ctrl = compare.make_controller("pd_plus", "ndob", kinova, 1e-3)
+    ref = dobc.trajectories.Sinusoid(kinova.reference_configuration, 0.2, 0.5, robot=kinova)
+    r = dobc.simulate(plant, ctrl, ref, 0.05, mode="sampled")
+    assert not r.diverged
+    for k in range(0, r.t.size, 10):
+        np.testing.assert_allclose(
+            r.E[k], pin.difference(kinova.model, r.q[k], r.q_d[k]), rtol=0, atol=1e-12
+        )
+        a = kinova.forward_dynamics(r.q[k], r.v[k], r.tau[k])  # plant = nominal: d = 0
+        np.testing.assert_allclose(r.d[k], 0.0, atol=1e-9 * max(1.0, np.abs(r.tau[k]).max()))
+        assert np.all(np.isfinite(a))
+
+
+# --------------------------------------------------------- Result: saturation
+def test_saturation_is_recorded_and_timed(two_link, tmp_path):
+    limit = np.array([8.0, 3.0])
+    plant = dobc.Plant(two_link, torque_limit=limit)
+    ctrl = compare.make_controller("pd_plus", "ndob", two_link, 1e-3)
+    r = dobc.simulate(plant, ctrl, dobc.two_link.paper_reference(), 0.5, mode="sampled")
+    at_limit = np.isclose(np.abs(r.tau), limit, rtol=0, atol=1e-12)
+    assert r.saturated.dtype == bool and r.saturated.shape == r.tau.shape
+    np.testing.assert_array_equal(r.saturated, at_limit)
+    assert 0 < r.saturated.sum() < r.saturated.size
+    held = r.saturated[:-1].sum(axis=0) * 1e-3
+    np.testing.assert_allclose(r.saturation_time(), held, rtol=1e-12)
+    assert set(r.metrics()) == {
+        "rms_error", "max_error", "max_error_last_second", "rms_torque", "max_abs_d",
+        "max_abs_dhat",
+    }  # fmt: skip
+    back = dobc.Result.load(r.save(tmp_path / "run.npz"))
+    assert back == r
+    np.testing.assert_array_equal(back.saturated, r.saturated)
+    # the controller's own limit counts too, also in continuous mode
+    own = PDPlusController(two_link, 400.0, 40.0, torque_limit=limit)
+    rc = dobc.simulate(two_link, own, dobc.two_link.paper_reference(), 0.3, record_dt=1e-2)
+    np.testing.assert_array_equal(
+        rc.saturated, np.isclose(np.abs(rc.tau), limit, rtol=0, atol=1e-12)
+    )
+    assert rc.saturated.any()
+
+
+def test_result_files_of_another_version_are_refused(two_link, tmp_path):
+    r = dobc.simulate(two_link, compare.make_controller("pd_plus", "none", two_link),
+                      dobc.two_link.paper_reference(), 0.01)  # fmt: skip
+    path = r.save(tmp_path / "run.npz")
+    with np.load(path) as z:
+        payload = {k: z[k] for k in z.files}
+    payload["_version"] = np.array(1)
+    np.savez(tmp_path / "old.npz", **payload)
+    with pytest.raises(dobc.InvalidParameterError, match="version 1; this dobc reads version 2"):
+        dobc.Result.load(tmp_path / "old.npz")
+    assert dobc.results.FORMAT_VERSION == 2
+
+
+def test_a_result_without_saturation_has_none(two_link):
+    r = dobc.simulate(two_link, compare.make_controller("pd_plus", "none", two_link),
+                      dobc.two_link.paper_reference(), 0.01)  # fmt: skip
+    assert not r.saturated.any()
+    np.testing.assert_array_equal(r.saturation_time(), np.zeros(2))
+    bare = dobc.Result(r.t, r.q, r.v, r.q_d, r.v_d, r.E, r.tau, r.d, r.dhat)
+    assert bare.saturated.shape == r.E.shape and not bare.saturated.any()
+    with pytest.raises(dobc.InvalidParameterError, match="saturated must have the shape"):
+        dobc.Result(r.t, r.q, r.v, r.q_d, r.v_d, r.E, r.tau, r.d, r.dhat,
+                    saturated=np.zeros((3, 2), dtype=bool))  # fmt: skip
+
+
+def test_reset_rereads_the_gains_and_keeps_the_step(two_link):
+    ctrl = PDPlusController(two_link, 100.0, 10.0, observer="ndob", observer_bandwidth=5.0)
+    q, v, q_d, v_d, a_d, _ = _point(two_link, 8)
+    step = ctrl.step
+    ctrl.reset(q, v)
+    ctrl.kp[:] = 300.0  # gains changed in place: read again at reset
+    ctrl.reset(q, v)
+    assert ctrl.step is step  # a step fetched before still drives the controller
+    tau = step(q, v, q_d, v_d, a_d, 1e-3).copy()
+    _close(tau, ctrl.torque(q, v, q_d, v_d, a_d, ctrl.initial_state(q, v)))
+    ctrl.torque_limit = np.array([1.0, 1.0])  # a new limit: a new step at reset
+    ctrl.reset(q, v)
+    assert ctrl.step is not step
+    assert np.abs(ctrl.step(q, v, q_d, v_d, a_d, 1e-3)).max() <= 1.0
