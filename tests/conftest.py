@@ -81,3 +81,34 @@ def kinova() -> dobc.RobotModel:
 def robot(request: pytest.FixtureRequest) -> dobc.RobotModel:
     """Each robot of `ROBOTS` in turn."""
     return request.getfixturevalue(request.param)
+
+
+# Hypothesis (tests/test_fuzz.py): a fixed seed (derandomize: the examples are a function
+# of each test alone) and bounded example counts, so CI runs the same cases every time in
+# bounded time; no example database. HYPOTHESIS_PROFILE=explore searches afresh and far
+# longer, to look for new failures locally.
+try:
+    from hypothesis import HealthCheck, settings
+except ImportError:  # only tests/test_fuzz.py needs it (pip install ".[test]")
+    pass
+else:
+    settings.register_profile(
+        "ci",
+        derandomize=True,
+        database=None,
+        deadline=None,
+        max_examples=50,
+        print_blob=True,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
+    settings.register_profile(
+        "explore",
+        derandomize=False,
+        database=None,
+        deadline=None,
+        max_examples=2000,
+        suppress_health_check=list(HealthCheck),
+    )
+    import os as _os
+
+    settings.load_profile(_os.environ.get("HYPOTHESIS_PROFILE", "ci"))

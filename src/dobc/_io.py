@@ -1,42 +1,232 @@
-"""Writing files whole or not at all: a temporary name in the same folder, then rename."""
+"""Writing files whole or not at all: a temporary name in the same folder, then rename.
+
+Every file dobc writes goes through `write_bytes` (or `write_text`, `write_json`,
+`write_files`): the content goes to a hidden temporary file next to the target
+(``.<name>.<random>.tmp``), is flushed to disk, and only then renamed over the target,
+so a reader never sees half a file and a failure leaves the target as it was. A problem
+with the output (no such folder, a file in the way, no permission, a full disk) raises
+`OutputError` naming the path.
+"""
 
 from __future__ import annotations
 
+import errno as _errno
 import json
+import math
 import os
+import secrets
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .errors import InvalidParameterError
+from .errors import OutputError
+
+__all__ = [
+    "check_output_path",
+    "json_text",
+    "output_dir",
+    "write_bytes",
+    "write_files",
+    "write_json",
+    "write_text",
+]
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
+def _nearest_existing(p: Path) -> Path:
+    anc = p
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    return anc
+
+
+def _probe(folder: Path, head: str, target: Path) -> None:
+    """Whether a file can be created in ``folder``, tested by creating an unnamed one.
+
+    ``os.access`` says yes to root on a read-only file system; creating a file is the
+    only honest test. ``TemporaryFile`` leaves no entry in the folder (O_TMPFILE on
+    Linux, or created and unlinked at once).
+    """
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise OutputError(
+            f"{head}: folder {folder} is not writable ({_reason(exc)})",
+            errno=exc.errno,
+            filename=str(target),
+        ) from exc
+
+
+def check_output_path(
+    path: str | os.PathLike[str], what: str = "--out", *, folder: bool | None = None
+) -> Path:
+    """Check, creating nothing, that ``path`` can be written; return it as a `Path`.
+
+    ``folder=True``: ``path`` is a folder to create (or fill); ``False``: a file;
+    ``None``: either. Checks that the nearest existing ancestor is a writable folder
+    and, when ``path`` exists, that it is of the right kind. Commands call this before
+    they run, so a bad ``--out`` fails in a second rather than after the simulation and
+    leaves no empty folder behind. ``what`` names the path in messages.
+    """
+    try:
+        p = Path(path)
+    except TypeError as exc:
+        raise OutputError(f"{what} must be a path, got {path!r}") from exc
+    if str(path) == "":
+        raise OutputError(f"{what} must be a path, got an empty string")
+    head = f"cannot create {what} folder {p}" if folder else f"cannot write {p}"
+    if p.exists():
+        if folder is True and not p.is_dir():
+            raise OutputError(f"{head}: it is a file", errno=_errno.ENOTDIR, filename=str(p))
+        if folder is False and p.is_dir():
+            raise OutputError(f"{head}: it is a folder", errno=_errno.EISDIR, filename=str(p))
+        _probe(p if p.is_dir() else p.parent, head, p)
+        return p
+    anc = _nearest_existing(p.parent if folder is False else p)
+    if not anc.is_dir():
+        raise OutputError(f"{head}: {anc} is not a folder", errno=_errno.ENOTDIR, filename=str(p))
+    _probe(anc, head, p)
+    return p
 
 
 def output_dir(path: str | os.PathLike[str], what: str = "--out") -> Path:
-    """Create ``path`` (and parents) if needed; a clear error if it cannot be written."""
-    p = Path(path)
+    """Create the folder ``path`` (and parents) if needed; `OutputError` if it cannot be
+    written."""
+    p = check_output_path(path, what, folder=True)
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InvalidParameterError(f"cannot create {what} folder {p}: {exc.strerror}") from exc
-    if not os.access(p, os.W_OK):
-        raise InvalidParameterError(f"{what} folder {p} is not writable")
+        raise OutputError(
+            f"cannot create {what} folder {p}: {_reason(exc)}", errno=exc.errno, filename=str(p)
+        ) from exc
+    return p
+
+
+def _stage(target: Path, data: bytes) -> Path:
+    """Write ``data`` to a new hidden temporary file beside ``target``, flushed to disk.
+
+    Created with mode 0o666 minus the umask (``mkstemp`` would give 0o600, and the
+    renamed file would be unreadable to anyone but its owner).
+    """
+    folder = target.parent
+    for _ in range(100):
+        tmp = folder / f".{target.name}.{secrets.token_hex(4)}.tmp"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise OutputError(
+                f"cannot write {target}: {_reason(exc)}", errno=exc.errno, filename=str(target)
+            ) from exc
+        break
+    else:  # pragma: no cover - 100 collisions of 32 random bits
+        raise OutputError(f"cannot write {target}: no free temporary name", filename=str(target))
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OutputError(
+                f"cannot write {target}: {_reason(exc)}", errno=exc.errno, filename=str(target)
+            ) from exc
+        raise
+    return tmp
+
+
+def _commit(tmp: Path, target: Path) -> None:
+    try:
+        os.replace(tmp, target)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(
+            f"cannot write {target}: {_reason(exc)}", errno=exc.errno, filename=str(target)
+        ) from exc
+
+
+def write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` whole or not at all (temporary file, then rename)."""
+    p = Path(path)
+    if p.is_dir():
+        raise OutputError(f"cannot write {p}: it is a folder", filename=str(p))
+    _commit(_stage(p, bytes(data)), p)
     return p
 
 
 def write_text(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` to ``path`` atomically."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    """Write ``text`` (UTF-8) to ``path`` whole or not at all."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def _json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (JSON null)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def json_text(data: Any) -> str:
+    """``data`` as strict JSON: NaN and ±inf (a metric of an empty run) become null."""
+    return json.dumps(_json_safe(data), indent=2, allow_nan=False) + "\n"
 
 
 def write_json(path: str | os.PathLike[str], data: Any) -> Path:
-    """Write ``data`` as strict JSON (no NaN) to ``path`` atomically."""
-    return write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+    """Write ``data`` as strict JSON (`json_text`) to ``path`` whole or not at all."""
+    return write_text(path, json_text(data))
+
+
+def write_files(
+    folder: str | os.PathLike[str],
+    files: Mapping[str, bytes | str],
+    what: str = "output folder",
+) -> list[Path]:
+    """Write several files of one run into ``folder`` (created if missing), all or none.
+
+    Every file is first staged under a temporary name in ``folder`` (so its content is
+    complete and on disk); only when all are staged are they renamed into place. If
+    staging fails (a full disk, no permission, Ctrl-C) the temporary files are removed
+    and ``folder`` is left exactly as it was — no file of this run, the files of an
+    earlier run untouched rather than a mix of old and new — and the folders this call
+    created are removed again. A rename within one folder does not fail in practice; if
+    one did, the files already renamed stay (each whole, from this run) and the others
+    are removed with their temporary names.
+
+    Text is written as UTF-8. Returns the paths written, in the order of ``files``.
+    """
+    out = check_output_path(folder, what, folder=True)
+    created = [a for a in (out, *out.parents) if not a.exists()]
+    staged: list[tuple[Path, Path]] = []
+    try:
+        output_dir(out, what)
+        for name, content in files.items():
+            if Path(name).name != name:
+                raise ValueError(f"write_files takes bare file names, got {name!r}")
+            data = content.encode("utf-8") if isinstance(content, str) else bytes(content)
+            target = out / name
+            if target.is_dir():
+                raise OutputError(f"cannot write {target}: it is a folder", filename=str(target))
+            staged.append((_stage(target, data), target))
+        for tmp, target in staged:
+            _commit(tmp, target)
+    except BaseException:
+        for tmp, _ in staged:  # a no-op for those already renamed
+            tmp.unlink(missing_ok=True)
+        for d in created:  # innermost first; only if still empty
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        raise
+    return [target for _, target in staged]

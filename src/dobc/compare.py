@@ -195,8 +195,13 @@ def compare(
 
 
 def write(comp: Comparison, out: str | os.PathLike[str]) -> list[Path]:
-    """Write ``comparison.csv``, ``comparison.md`` and the overlay plots into ``out``."""
-    out_dir = _io.output_dir(out)
+    """Write ``comparison.csv``, ``comparison.md`` and the overlay plots into ``out``.
+
+    All or nothing, as `dobc.paper.write`: everything is computed and rendered in memory,
+    then written together by `dobc._io.write_files`; a failure leaves ``out`` as it was
+    (no file of this run, those of an earlier run untouched).
+    """
+    out_dir = _io.check_output_path(out, "output folder", folder=True)
     sc = comp.scenario
     md = [
         f"# Comparison on {sc.name} (nv = {sc.nominal.nv})",
@@ -224,7 +229,7 @@ def write(comp: Comparison, out: str | os.PathLike[str]) -> list[Path]:
         figures["comparison_dhat.png"] = plots.overlay(
             with_obs, title=f"{sc.name}: disturbance estimate d̂ [N·m]", what="dhat"
         )
-    written = [plots.save(fig, out_dir / name) for name, fig in figures.items()]
-    written.append(_io.write_text(out_dir / "comparison.csv", comp.csv_text()))
-    written.append(_io.write_text(out_dir / "comparison.md", "\n".join(md) + "\n"))
-    return written
+    files: dict[str, bytes | str] = {name: plots.render(fig) for name, fig in figures.items()}
+    files["comparison.csv"] = comp.csv_text()
+    files["comparison.md"] = "\n".join(md) + "\n"
+    return _io.write_files(out_dir, files)

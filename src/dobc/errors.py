@@ -12,6 +12,7 @@ __all__ = [
     "InvalidParameterError",
     "ModelError",
     "NotFoundError",
+    "OutputError",
     "RobotFileNotFoundError",
     "SimulationError",
     "UnknownNameError",
@@ -46,6 +47,20 @@ class UnknownNameError(DOBCError, KeyError):
 
 
 NotFoundError = UnknownNameError
+
+
+class OutputError(DOBCError, OSError):
+    """An output file or folder cannot be written (missing folder, a file in the way, no
+    permission, a full disk); the message names the path. ``errno`` and ``filename`` are
+    those of the underlying `OSError` when there is one."""
+
+    def __init__(self, message: str, *, errno: int | None = None, filename: str | None = None):
+        super().__init__(message)
+        self.errno = errno
+        self.filename = filename
+
+    def __str__(self) -> str:  # OSError would format (errno, strerror); keep our message
+        return str(self.args[0]) if self.args else ""
 
 
 class SimulationError(DOBCError, RuntimeError):

@@ -22,6 +22,9 @@ __all__ = [
     "KarnoppRevised",
 ]
 
+#: Smallest Karnopp band l [rad/s]: (q̇ / l)² stays finite for |q̇| up to 1e4 rad/s.
+_MIN_BAND = 1e-150
+
 #: The paper's Coulomb coefficients c₁ [N·m] for joints 1, 2 (51).
 PAPER_COULOMB = np.array([0.00941, 0.0176])
 #: The paper's viscous coefficients c₂ [N·m·s/rad] for joints 1, 2 (52).
@@ -35,8 +38,14 @@ class Friction(ABC):
     needs_stick_torque: bool = False
 
     def __init__(self, coulomb: np.ndarray | float, viscous: np.ndarray | float) -> None:
-        self.coulomb = np.atleast_1d(np.asarray(coulomb, dtype=float))
-        self.viscous = np.atleast_1d(np.asarray(viscous, dtype=float))
+        try:
+            self.coulomb = np.atleast_1d(np.asarray(coulomb, dtype=float))
+            self.viscous = np.atleast_1d(np.asarray(viscous, dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise InvalidParameterError(
+                f"coulomb and viscous must be numbers or per-joint vectors, got {coulomb!r}"
+                f" and {viscous!r}"
+            ) from exc
         if self.coulomb.ndim != 1 or self.viscous.shape != self.coulomb.shape:
             raise InvalidParameterError(
                 f"coulomb and viscous must be per-joint vectors of one size, got shapes"
@@ -106,6 +115,10 @@ class KarnoppRevised(Friction):
     ) -> None:
         super().__init__(coulomb, viscous)
         self.band = check.positive_scalar(band, "band")
+        if self.band < _MIN_BAND:  # (q̇ / l)² in (53) would overflow float64
+            raise InvalidParameterError(
+                f"band must be >= {_MIN_BAND:g} rad/s (the paper's is 0.001), got {band!r}"
+            )
         K = self.coulomb if static_level is None else static_level
         self.static_level = check.gain(K, self.nv, "static_level", strictly_positive=False)
         if stick_torque not in ("net", "applied"):

@@ -8,6 +8,7 @@ zero); and the true plant in sampled mode at 1 kHz and finer control periods.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,13 +18,15 @@ import numpy as np
 from . import _io, plots
 from . import two_link as tl
 from .controllers import PaperDOBController
+from .errors import InvalidParameterError
 from .friction import KarnoppRevised
+from .gains import DOBCStabilityWarning
 from .plant import Plant
 from .results import Result
 from .robot import RobotModel
 from .simulate import simulate
 
-__all__ = ["DEFAULT_PERIODS", "PaperExperiment", "run", "write"]
+__all__ = ["DEFAULT_PERIODS", "PaperExperiment", "check_periods", "run", "write"]
 
 #: Control periods [s] of the sampled runs: 2 ms down to 0.1 ms.
 DEFAULT_PERIODS: tuple[float, ...] = (2e-3, 1e-3, 5e-4, 2e-4, 1e-4)
@@ -50,6 +53,24 @@ def _period_key(dt: float) -> str:
     return f"{dt:g}"
 
 
+def check_periods(periods: Sequence[float], name: str = "periods") -> tuple[float, ...]:
+    """The control periods of the sampled runs, each finite, > 0 and at most the paper's
+    3 s [s]; an `InvalidParameterError` naming ``name`` otherwise."""
+    try:
+        values = [float(dt) for dt in periods]
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"{name} must be numbers [s], got {periods!r}") from exc
+    if not values:
+        raise InvalidParameterError(f"{name} must name at least one control period [s]")
+    for dt in values:
+        if not (0 < dt <= tl.PAPER_DURATION):
+            raise InvalidParameterError(
+                f"{name} must be > 0 and <= {tl.PAPER_DURATION:g} [s] (the run's duration),"
+                f" got {dt:g}"
+            )
+    return tuple(values)
+
+
 def run(
     periods: Sequence[float] = DEFAULT_PERIODS,
     *,
@@ -58,6 +79,7 @@ def run(
     progress: Progress | None = None,
 ) -> PaperExperiment:
     """Run the paper's experiment; ``progress`` receives a line per finished run."""
+    periods = check_periods(periods)  # before a minute of continuous runs, not after
     say = progress or (lambda _msg: None)
     gains = tl.PAPER_GAINS
     nominal = RobotModel.from_urdf(tl.urdf_path("nominal"))
@@ -79,19 +101,28 @@ def run(
     sampled: dict[float, Result] = {}
     for dt in periods:
         ctrl = PaperDOBController(nominal, gains.mu, gains.psi)
-        r = simulate(
-            plants["true_plant"], ctrl, reference, tl.PAPER_DURATION, mode="sampled", dt=dt
-        )
+        with warnings.catch_warnings():
+            # the undamped law's warning is expected here: report.md explains it
+            warnings.simplefilter("ignore", DOBCStabilityWarning)
+            r = simulate(
+                plants["true_plant"], ctrl, reference, tl.PAPER_DURATION, mode="sampled", dt=dt
+            )
         sampled[float(dt)] = r
         say(f"true_plant sampled at {dt:g} s: " + (r.reason if r.diverged else "ran to the end"))
     return PaperExperiment(runs, sampled, gains)
 
 
 def write(exp: PaperExperiment, out: str | os.PathLike[str]) -> list[Path]:
-    """Write the figures (PNG), ``report.md`` and ``metrics.json`` into ``out``."""
-    out_dir = _io.output_dir(out)
-    # compute everything first, so a failure leaves nothing half-written
-    metrics = exp.metrics()
+    """Write the figures (PNG), ``report.md`` and ``metrics.json`` into ``out``.
+
+    All or nothing: every file is computed and rendered in memory first, then all are
+    written together by `dobc._io.write_files` (each staged under a temporary name, then
+    all renamed). A failure anywhere — a figure that does not draw, a full disk — leaves
+    ``out`` as it was: no file of this run, and the files of an earlier run untouched,
+    so the folder never holds figures of one run beside the metrics of another.
+    """
+    out_dir = _io.check_output_path(out, "output folder", folder=True)
+    metrics = _io.json_text(exp.metrics())
     report = report_text(exp)
     figures = {
         "fig1_nominal.png": plots.tracking(
@@ -117,10 +148,10 @@ def write(exp: PaperExperiment, out: str | os.PathLike[str]) -> list[Path]:
             log=True,
         ),
     }
-    written = [plots.save(fig, out_dir / name) for name, fig in figures.items()]
-    written.append(_io.write_json(out_dir / "metrics.json", metrics))
-    written.append(_io.write_text(out_dir / "report.md", report))
-    return written
+    files: dict[str, bytes | str] = {name: plots.render(fig) for name, fig in figures.items()}
+    files["metrics.json"] = metrics
+    files["report.md"] = report
+    return _io.write_files(out_dir, files)
 
 
 def report_text(exp: PaperExperiment) -> str:

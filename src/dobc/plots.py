@@ -6,16 +6,18 @@ one whole or not at all.
 
 from __future__ import annotations
 
+import io
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from . import _io
+from .errors import InvalidParameterError
 from .results import Result
 
-__all__ = ["disturbance", "overlay", "save", "tracking", "tracking_error"]
+__all__ = ["disturbance", "overlay", "render", "save", "tracking", "tracking_error"]
 
 
 def _figure(rows: int, title: str | None, width: float = 7.0, row_height: float = 2.2):
@@ -112,15 +114,28 @@ def _mark_divergence(result: Result, axes) -> None:
         axes[0].set_title(f"diverged: {result.reason}", fontsize="small", loc="left")
 
 
+def render(fig, fmt: str = "png", dpi: int = 120) -> bytes:
+    """``fig`` drawn into memory as a ``fmt`` file (``"png"``, ``"pdf"``, ``"svg"``, ...).
+
+    Drawing is where matplotlib fails if it fails (a bad label, a full font cache), so
+    multi-file writers render every figure first and write only when all succeeded.
+    """
+    fmt = fmt.lower().lstrip(".")
+    supported = fig.canvas.get_supported_filetypes()
+    if fmt not in supported:
+        raise InvalidParameterError(
+            f"cannot save a figure as {fmt!r}; known formats: {', '.join(sorted(supported))}"
+        )
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=dpi)
+    return buf.getvalue()
+
+
 def save(fig, path: str | os.PathLike[str], dpi: int = 120) -> Path:
-    """Write ``fig`` to ``path`` (format from the suffix), whole or not at all."""
+    """Write ``fig`` to ``path`` (format from the suffix), whole or not at all.
+
+    The figure is rendered in memory first, then written to a temporary file beside
+    ``path`` and renamed (`dobc._io.write_bytes`): a failure leaves no partial file.
+    """
     p = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=p.suffix)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    return _io.write_bytes(p, render(fig, p.suffix or "png", dpi))

@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -80,35 +80,73 @@ def _parse_urdf(source: str, *, is_path: bool) -> pin.Model:
     with _captured_stderr() as messages:
         try:
             model = pin.buildModelFromUrdf(source) if is_path else pin.buildModelFromXML(source)
-        except (ValueError, RuntimeError) as exc:
+        except (ValueError, RuntimeError, TypeError, OverflowError, MemoryError) as exc:
             error: Exception | None = exc
         else:
             error = None
     if error is not None:
         detail = "; ".join(m.removeprefix("Error:").strip() for m in messages) or str(error)
         raise ModelError(f"could not parse {what}: {detail}") from error
+    # urdfdom reports some malformed elements and goes on without them: a link whose
+    # <mass value="abc"/> does not parse becomes massless. Refuse rather than simulate
+    # a robot other than the one the file describes.
+    errors = [m.removeprefix("Error:").strip() for m in messages if m.startswith("Error")]
+    if errors:
+        raise ModelError(f"could not parse {what}: {'; '.join(errors)}")
+    try:  # every name crosses into Python later; bytes that are not UTF-8 fail there
+        _ = (model.name, list(model.names), [f.name for f in model.frames])
+    except UnicodeDecodeError as exc:
+        raise ModelError(
+            f"could not parse {what}: a robot, joint or link name is not valid UTF-8 ({exc})"
+        ) from exc
     return model
 
 
 def _symmetric_crba_check() -> bool:
-    """Whether this Pinocchio's ``crba`` fills both triangles of M (Pinocchio ≥ 4 does)."""
+    """Whether this Pinocchio's ``crba`` fills both triangles of M, in its return value and
+    in ``data.M`` (Pinocchio ≥ 4 does; older ones fill the upper triangle only)."""
     model = pin.buildSampleModelManipulator()
     data = model.createData()
     M = pin.crba(model, data, pin.neutral(model) + 0.3)
-    return bool(np.allclose(M, M.T))
+    return bool(np.allclose(M, M.T) and np.array_equal(data.M, M))
 
 
 _CRBA_FULL: bool | None = None
 
 
-def _crba(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+def _crba_full() -> bool:
     global _CRBA_FULL
     if _CRBA_FULL is None:
         _CRBA_FULL = _symmetric_crba_check()
+    return _CRBA_FULL
+
+
+def _crba(model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+    """M(q) [kg·m²], both triangles (a new array)."""
     M = pin.crba(model, data, q)
-    if not _CRBA_FULL:
+    if not _crba_full():
         M = np.triu(M) + np.triu(M, 1).T
     return M
+
+
+def _crba_in_data() -> Callable[[pin.Model, pin.Data, np.ndarray], object]:
+    """The cheapest call that leaves M(q) in ``data.M``, both triangles filled.
+
+    Hot paths read ``data.M`` through a view taken once (`pinocchio.Data`'s matrix
+    attributes are views of its own storage, but each attribute access builds a new
+    numpy wrapper and ``crba``'s return value is a copy). On Pinocchio ≥ 4 this is
+    ``pinocchio.crba`` itself; older ones get the lower triangle mirrored in place.
+    """
+    if _crba_full():
+        return pin.crba
+
+    def crba_mirrored(model: pin.Model, data: pin.Data, q: np.ndarray) -> None:
+        pin.crba(model, data, q)
+        M = data.M
+        lower = np.tril_indices(model.nv, -1)
+        M[lower] = M.T[lower]
+
+    return crba_mirrored
 
 
 class RobotModel:
@@ -138,6 +176,7 @@ class RobotModel:
                 f"model must be a pinocchio.Model, got {type(model).__name__}"
             )
         _check_controllable(model, name or model.name)
+        _check_inertias(model, name or model.name)
         self.model: pin.Model = model
         self.data: pin.Data = model.createData()
         self.name: str = name or model.name
@@ -206,9 +245,9 @@ class RobotModel:
         from example_robot_data.robots_loader import ROBOTS
 
         if name not in ROBOTS:
-            raise UnknownNameError(
-                f"unknown example robot {name!r}; known: {', '.join(sorted(ROBOTS))}"
-            )
+            # list only what dobc can load: the floating-base robots would be refused
+            arms = [n for n in sorted(ROBOTS) if not getattr(ROBOTS[n], "free_flyer", False)]
+            raise UnknownNameError(f"unknown example robot {name!r}; known: {', '.join(arms)}")
         loader_cls = ROBOTS[name]
         if getattr(loader_cls, "free_flyer", False):
             raise ModelError(
@@ -340,53 +379,78 @@ class RobotModel:
         return q
 
     # ----------------------------------------------------------------- dynamics
+    # These checked methods refuse what Pinocchio would silently get wrong: a continuous
+    # joint's (cos θ, sin θ) that is not a unit vector (Pinocchio trusts it: G scales
+    # with its norm), and inputs so large that the result overflows (an error rather
+    # than a non-finite array). Controllers and the simulator use unchecked calls.
     def _q(self, q: object, name: str = "q") -> np.ndarray:
-        return check.vector(q, self.nq, name)
+        arr = check.vector(q, self.nq, name)
+        if self.nq != self.nv:
+            _check_unit_pairs(self.model, arr, name)
+        return arr
 
     def _v(self, v: object, name: str = "v") -> np.ndarray:
         return check.vector(v, self.nv, name)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) [kg·m²], symmetric positive definite (CRBA)."""
-        return np.array(_crba(self.model, self.data, self._q(q)))
+        q = self._q(q)
+        return _finite(np.array(_crba(self.model, self.data, q)), "mass_matrix", q=q)
 
     def coriolis_matrix(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C(q, v) [kg·m²/s], the Christoffel form: Ṁ = C + Cᵀ."""
-        return np.array(pin.computeCoriolisMatrix(self.model, self.data, self._q(q), self._v(v)))
+        q, v = self._q(q), self._v(v)
+        C = np.array(pin.computeCoriolisMatrix(self.model, self.data, q, v))
+        return _finite(C, "coriolis_matrix", q=q, v=v)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """G(q) [N·m], generalized gravity."""
-        return np.array(pin.computeGeneralizedGravity(self.model, self.data, self._q(q)))
+        q = self._q(q)
+        return _finite(
+            np.array(pin.computeGeneralizedGravity(self.model, self.data, q)), "gravity", q=q
+        )
 
     def mass_matrix_derivative(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Ṁ(q, v) = C + Cᵀ [kg·m²/s] (EQUATIONS §1: no finite differences)."""
         C = self.coriolis_matrix(q, v)
-        return C + C.T
+        with np.errstate(over="ignore"):
+            Mdot = C + C.T
+        return _finite(Mdot, "mass_matrix_derivative", v=v)
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """a = M⁻¹(τ − C v − G) [rad/s²] (ABA)."""
-        return np.array(pin.aba(self.model, self.data, self._q(q), self._v(v), self._v(tau, "tau")))
+        q, v, tau = self._q(q), self._v(v), self._v(tau, "tau")
+        a = np.array(pin.aba(self.model, self.data, q, v, tau))
+        return _finite(a, "forward_dynamics", q=q, v=v, tau=tau)
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """τ = M a + C v + G [N·m] (RNEA)."""
-        return np.array(pin.rnea(self.model, self.data, self._q(q), self._v(v), self._v(a, "a")))
+        q, v, a = self._q(q), self._v(v), self._v(a, "a")
+        tau = np.array(pin.rnea(self.model, self.data, q, v, a))
+        return _finite(tau, "inverse_dynamics", q=q, v=v, a=a)
 
     def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
         """½ vᵀ M v [J]."""
-        return float(pin.computeKineticEnergy(self.model, self.data, self._q(q), self._v(v)))
+        q, v = self._q(q), self._v(v)
+        e = float(pin.computeKineticEnergy(self.model, self.data, q, v))
+        return float(_finite(np.array(e), "kinetic_energy", q=q, v=v))
 
     def potential_energy(self, q: np.ndarray) -> float:
         """Gravitational potential energy [J]."""
-        return float(pin.computePotentialEnergy(self.model, self.data, self._q(q)))
+        q = self._q(q)
+        e = float(pin.computePotentialEnergy(self.model, self.data, q))
+        return float(_finite(np.array(e), "potential_energy", q=q))
 
     # ---------------------------------------------------------- configuration
     def difference(self, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
         """q1 ⊖ q0 (size nv): q1 − q0 for revolute joints, correct for continuous ones."""
-        return np.array(pin.difference(self.model, self._q(q0, "q0"), self._q(q1, "q1")))
+        q0, q1 = self._q(q0, "q0"), self._q(q1, "q1")
+        return _finite(np.array(pin.difference(self.model, q0, q1)), "difference", q0=q0, q1=q1)
 
     def integrate(self, q: np.ndarray, dv: np.ndarray) -> np.ndarray:
         """q ⊕ dv: the configuration reached from q along the tangent vector dv."""
-        return np.array(pin.integrate(self.model, self._q(q), self._v(dv, "dv")))
+        q, dv = self._q(q), self._v(dv, "dv")
+        return _finite(np.array(pin.integrate(self.model, q, dv)), "integrate", q=q, dv=dv)
 
     # ----------------------------------------------------------- perturbation
     def perturbed(
@@ -496,3 +560,122 @@ def _check_controllable(model: pin.Model, name: str) -> None:
                 f" with {joint.nv} degrees of freedom; every joint must be one actuated DOF"
                 " (revolute, continuous, prismatic)"
             )
+
+
+def _finite(arr: np.ndarray, what: str, **inputs: np.ndarray) -> np.ndarray:
+    """``arr``, or an error saying that ``what`` overflowed at these (finite) inputs."""
+    if np.all(np.isfinite(arr)):
+        return arr
+    largest = ", ".join(f"max |{k}| = {float(np.max(np.abs(x))):.3g}" for k, x in inputs.items())
+    raise InvalidParameterError(
+        f"{what} is not finite at these inputs ({largest}): they are too large for"
+        " float64 arithmetic"
+    )
+
+
+def _check_unit_pairs(model: pin.Model, q: np.ndarray, name: str) -> None:
+    """Each continuous joint's (cos θ, sin θ) in ``q`` must be a unit vector."""
+    for jname, j in zip(list(model.names)[1:], model.joints[1:], strict=True):
+        if j.nq == 2 and j.nv == 1:
+            c, s_ = q[j.idx_q], q[j.idx_q + 1]
+            with np.errstate(over="ignore"):
+                norm = float(np.hypot(c, s_))
+            if not abs(norm - 1.0) <= 1e-6:
+                raise InvalidParameterError(
+                    f"{name}[{j.idx_q}:{j.idx_q + 2}] of continuous joint {jname!r} must be"
+                    f" (cos θ, sin θ), a unit vector; got ({c:.6g}, {s_:.6g}) of norm {norm:.6g}"
+                )
+
+
+def _links_of(model: pin.Model, joint_id: int) -> list[str]:
+    return [
+        f.name for f in model.frames if f.parentJoint == joint_id and f.type == pin.FrameType.BODY
+    ]
+
+
+def _where(model: pin.Model, joint_id: int) -> str:
+    links = _links_of(model, joint_id)
+    on = f" (link {', '.join(map(repr, links))})" if links else ""
+    return f"joint {model.names[joint_id]!r}{on}"
+
+
+def _eigvalsh(a: np.ndarray) -> np.ndarray | None:
+    """Eigenvalues of the symmetric ``a``, or None if they cannot be computed."""
+    try:
+        with np.errstate(all="ignore"):
+            eig = np.linalg.eigvalsh(a)
+    except np.linalg.LinAlgError:
+        return None
+    return eig if np.all(np.isfinite(eig)) else None
+
+
+def _check_inertias(model: pin.Model, name: str) -> None:
+    """Refuse non-physical inertias, and a mass matrix that is not positive definite.
+
+    A negative mass, a rotational inertia with a negative principal moment, a joint
+    that moves no mass (a zero axis, massless links beyond it) or non-finite values all
+    give a singular or indefinite M at which forward dynamics returns garbage or NaN.
+    M is checked at the neutral configuration.
+    """
+    for i in range(1, model.njoints):
+        Y = model.inertias[i]
+        m, c, inertia = float(Y.mass), np.asarray(Y.lever), np.asarray(Y.inertia)
+        if not (np.isfinite(m) and np.all(np.isfinite(c)) and np.all(np.isfinite(inertia))):
+            raise ModelError(
+                f"robot {name!r}: the inertia of {_where(model, i)} is not finite"
+                f" (mass {m:g} kg, centre of mass {c.tolist()} m)"
+            )
+        if m < 0:
+            raise ModelError(
+                f"robot {name!r}: {_where(model, i)} has a negative mass, {m:g} kg;"
+                " masses must be >= 0"
+            )
+        eig = _eigvalsh(0.5 * inertia + 0.5 * inertia.T)  # (I + Iᵀ)/2 could overflow
+        if eig is None:
+            raise ModelError(
+                f"robot {name!r}: the rotational inertia of {_where(model, i)} is too large"
+                f" to compute with ({np.max(np.abs(inertia)):.3g} kg·m²)"
+            )
+        if not eig[0] >= -1e-9 * max(abs(eig[-1]), 1e-12):
+            raise ModelError(
+                f"robot {name!r}: the rotational inertia of {_where(model, i)} is not positive"
+                f" semi-definite (principal moments {', '.join(f'{e:.3g}' for e in eig)} kg·m²)"
+            )
+    data = model.createData()
+    q = pin.neutral(model)
+    zero = np.zeros(model.nv)
+    with np.errstate(all="ignore"):
+        M = np.array(_crba(model, data, q))
+        G = np.array(pin.computeGeneralizedGravity(model, data, q))
+    too_large = (
+        f"robot {name!r}: its mass matrix, gravity torque or forward dynamics at the"
+        " neutral configuration is not finite (inertial or placement values too large)"
+    )
+    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(G))):
+        raise ModelError(too_large)
+    idx = {j.idx_v: j.id for j in model.joints[1:]}
+    diag = np.diag(M)
+    scale = max(float(np.max(np.abs(diag))), 1e-300)
+    for k in range(model.nv):
+        if not diag[k] > 1e-12 * scale:
+            jid = idx.get(k, 0)
+            raise ModelError(
+                f"robot {name!r}: {_where(model, jid)} moves no mass (its axis is zero or"
+                " every link beyond it is massless); lock it (locked_joints) or give the"
+                " links inertia"
+            )
+    try:
+        eig, vec = np.linalg.eigh(0.5 * M + 0.5 * M.T)
+    except np.linalg.LinAlgError:
+        eig, vec = np.array([np.nan]), np.eye(model.nv)
+    if not eig[0] > 1e-12 * eig[-1]:
+        k = int(np.argmax(np.abs(vec[:, 0])))
+        raise ModelError(
+            f"robot {name!r}: its mass matrix at the neutral configuration is not positive"
+            f" definite (eigenvalues from {eig[0]:.3g} to {eig[-1]:.3g} kg·m², the smallest"
+            f" mostly along {_where(model, idx.get(k, 0))}); check the links' inertial values"
+        )
+    with np.errstate(all="ignore"):
+        a = np.array(pin.aba(model, data, q, zero, zero))
+    if not np.all(np.isfinite(a)):
+        raise ModelError(too_large)

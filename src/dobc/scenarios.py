@@ -15,7 +15,7 @@ import numpy as np
 
 from . import _validation as check
 from . import two_link as tl
-from .errors import RobotFileNotFoundError
+from .errors import InvalidParameterError, RobotFileNotFoundError
 from .friction import Friction, KarnoppRevised
 from .plant import Plant, StepTorque
 from .robot import RobotModel, example_robot_names
@@ -27,7 +27,18 @@ __all__ = ["DEFAULT_LOCKED_JOINTS", "Scenario", "load_robot", "make_scenario", "
 DEFAULT_LOCKED_JOINTS: dict[str, tuple[str, ...]] = {
     "panda": ("panda_finger_joint1", "panda_finger_joint2"),
     "panda_collision": ("panda_finger_joint1", "panda_finger_joint2"),
+    # its finger links are massless: unlocked, M would be singular (RobotModel refuses it)
+    "bravo7_gripper": ("bravo_finger1_joint", "bravo_finger2_joint"),
 }
+
+
+def _spec(spec: object) -> str:
+    try:
+        return os.fspath(spec)  # type: ignore[arg-type]
+    except TypeError:
+        raise InvalidParameterError(
+            f"robot must be a name, a URDF path or a RobotModel, got {type(spec).__name__}"
+        ) from None
 
 
 def _is_path(spec: str) -> bool:
@@ -40,10 +51,12 @@ def load_robot(spec: str | os.PathLike[str], locked_joints: list[str] | None = N
 
     ``locked_joints`` defaults to `DEFAULT_LOCKED_JOINTS` for example robots.
     """
-    s = os.fspath(spec)
+    s = _spec(spec)
     if s == "two_link":
         return RobotModel.from_urdf(tl.urdf_path("nominal"), locked_joints or ())
     if _is_path(s):
+        if Path(s).is_dir():
+            raise RobotFileNotFoundError(f"URDF file not found: {s} is a folder, not a file")
         if not Path(s).is_file():
             raise RobotFileNotFoundError(f"URDF file not found: {s}")
         robot = RobotModel.from_urdf(s, locked_joints or ())
@@ -125,9 +138,19 @@ def make_scenario(
     alternating in sign along the arm; (5, −2) N·m on the two-link arm.
     ``locked_joints`` is passed to `load_robot` when ``robot`` is a name or path.
     """
+    # every number first, before a robot takes a second to load
     dt = check.positive_scalar(dt, "dt")
-    spec = robot if isinstance(robot, RobotModel) else os.fspath(robot)
+    if duration is not None:
+        duration = check.positive_scalar(duration, "duration")
+    if payload_kg is not None:
+        payload_kg = check.positive_scalar(payload_kg, "payload_kg", allow_zero=True)
+    if mass_scale is not None:
+        mass_scale = check.positive_scalar(mass_scale, "mass_scale")
+    spec = robot if isinstance(robot, RobotModel) else _spec(robot)
     is_two_link = spec == "two_link"
+    T = duration if duration is not None else (tl.PAPER_DURATION if is_two_link else 4.0)
+    if dt > T:
+        raise InvalidParameterError(f"dt ({dt} s) must not exceed duration ({float(T)} s)")
     nominal = spec if isinstance(spec, RobotModel) else load_robot(spec, locked_joints)
     name = nominal.name if isinstance(spec, RobotModel) else robot_label(spec)
     if is_two_link:
@@ -136,15 +159,12 @@ def make_scenario(
             true = true.perturbed(mass_scale=mass_scale or 1.0, payload_kg=payload_kg or 0.0)
         fric: Friction | None = KarnoppRevised() if friction else None
         reference: Trajectory = tl.paper_reference()
-        T = tl.PAPER_DURATION if duration is None else duration
     else:
         ms = 1.2 if mass_scale is None else mass_scale
         pl = 1.0 if payload_kg is None else payload_kg
         true = nominal.perturbed(mass_scale=ms, payload_kg=pl, name=f"{name} (true plant)")
         fric = default_friction(nominal) if friction else None
         reference = exercising_reference(nominal)
-        T = 4.0 if duration is None else duration
-    T = check.positive_scalar(T, "duration")
     effort = nominal.effort_limit
     sign = np.where(np.arange(nominal.nv) % 2, -1.0, 1.0)
     # the bundled arm's 1000 N·m effort limit is a placeholder: use a step of the size
