@@ -29,7 +29,8 @@ import tempfile
 import time
 import warnings
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -50,12 +51,21 @@ with warnings.catch_warnings():
     from pinocchio.visualize import MeshcatVisualizer
 
 from . import _io
-from .errors import DimensionError, DOBCError, InvalidParameterError, ModelError
+from .errors import (
+    DimensionError,
+    DOBCError,
+    InvalidParameterError,
+    ModelError,
+    UnknownNameError,
+)
 from .robot import RobotModel, _captured_stderr
 
 __all__ = [
+    "DEFAULT_ANIMATION_CONTROLLER",
     "GHOST_COLOR",
+    "AnimatedRun",
     "ViewerError",
+    "animate_scenario",
     "camera_framing",
     "export_html",
     "offline_viewer",
@@ -778,3 +788,113 @@ def export_html(
             qs = np.vstack([qs, np.asarray(q_d, dtype=float)])
         camera = camera_framing(robot, qs)
     return save_html(viewer, path, camera=camera)
+
+
+# ----------------------------------------------------------------- dobc animate
+#: The controller `animate_scenario` (and ``dobc animate``) runs when none is named: the
+#: damped DOB with its paper-form observer. On `dobc compare`'s scenario it has the lowest
+#: rms error of every pair on two_link (0.0209 rad), UR5 (0.00124) and Panda (0.00141) —
+#: tied with the torque NDOB beside the same law, which gives the same estimate while the
+#: torque does not saturate — so the comparison need not run to find it. Not on every arm:
+#: on notebooks/02_any_urdf's three-link arm computed torque + NDOB does better.
+DEFAULT_ANIMATION_CONTROLLER = "damped_dob+paper"
+
+
+@dataclass(frozen=True)
+class AnimatedRun:
+    """What `animate_scenario` wrote: the page, the run it animates and how it was made."""
+
+    path: Path
+    result: Any  # a dobc.Result
+    robot: str
+    controller: str
+    observer: str
+    warnings: list[str] = field(default_factory=list)
+
+
+def _controller_spec(spec: str) -> tuple[str, str]:
+    """``NAME`` or ``NAME+OBSERVER`` as a pair of `dobc.compare.CONFIGURATIONS`.
+
+    ``NAME`` alone is that controller with its disturbance observer (the first pair of
+    CONFIGURATIONS with an observer): ``paper`` and ``damped_dob`` take ``paper``,
+    ``computed_torque`` and ``pd_plus`` take ``ndob``; ``NAME+none`` has no observer.
+    """
+    from .compare import CONFIGURATIONS
+
+    if not isinstance(spec, str):
+        raise InvalidParameterError(f"controller must be a str, got {type(spec).__name__}")
+    known = ", ".join(f"{c}+{o}" for c, o in CONFIGURATIONS)
+    names = list(dict.fromkeys(c for c, _ in CONFIGURATIONS))
+    name, sep, observer = spec.strip().partition("+")
+    if name not in names:
+        raise UnknownNameError(
+            f"unknown controller {spec!r}; known: {', '.join(names)}, or NAME+OBSERVER of {known}"
+        )
+    if not sep:
+        observer = next(o for c, o in CONFIGURATIONS if c == name and o != "none")
+    if (name, observer) not in CONFIGURATIONS:
+        raise UnknownNameError(
+            f"unknown controller and observer {spec!r}; known: {known}"
+            f" (or a controller name alone: {', '.join(names)})"
+        )
+    return name, observer
+
+
+def _output_file(path: str | os.PathLike[str]) -> Path:
+    """``path`` as a file that can be written, checked creating nothing."""
+    out = Path(path)
+    if out.is_dir():
+        raise InvalidParameterError(
+            f"out {out} is a folder; give the page's file name, e.g. {out / 'run.html'}"
+        )
+    return _io.check_output_path(out, "out", folder=False)
+
+
+def animate_scenario(
+    robot: str | os.PathLike[str] | RobotModel,
+    out: str | os.PathLike[str],
+    *,
+    controller: str = DEFAULT_ANIMATION_CONTROLLER,
+    duration: float | None = None,
+    dt: float = 1e-3,
+    fps: float = 30.0,
+    locked_joints: list[str] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> AnimatedRun:
+    """Simulate `dobc compare`'s scenario with one controller and export it as HTML.
+
+    What ``dobc animate`` runs: `dobc.scenarios.make_scenario` for ``robot`` (a name
+    such as ``"two_link"``, ``"ur5"``, ``"panda"``, a URDF path or a `RobotModel`),
+    the controller ``controller`` (``NAME`` or ``NAME+OBSERVER`` of
+    `dobc.compare.CONFIGURATIONS`, with `dobc.default_gains`; default
+    `DEFAULT_ANIMATION_CONTROLLER`) sampled every ``dt`` [s] for ``duration`` [s]
+    (default the scenario's), then `export_html` at ``fps`` [Hz] into ``out``: the
+    robot along the run and a translucent ghost along the reference. The page plays
+    offline; no server is started. Inputs are checked before the simulation runs, and
+    nothing is created (not even ``out``'s folder) until the page is written.
+
+    The gains' `dobc.gains.stability_warnings` are returned in ``warnings``, not
+    emitted. A run that diverges is still exported, up to where it stopped.
+    """
+    from .compare import make_controller
+    from .gains import DOBCStabilityWarning, stability_warnings
+    from .scenarios import make_scenario
+    from .simulate import simulate
+
+    say = progress or (lambda _m: None)
+    name, observer = _controller_spec(controller)
+    fps = _positive(fps, "fps")
+    target = _output_file(out)
+    sc = make_scenario(robot, duration=duration, dt=dt, locked_joints=locked_joints)
+    if sc.dt > sc.duration:  # simulate says so too, but only after our progress line
+        raise InvalidParameterError(f"dt ({sc.dt} s) must not exceed duration ({sc.duration} s)")
+    ctrl = make_controller(name, observer, sc.nominal, sc.dt)
+    found = stability_warnings(ctrl, sc.dt)
+    say(f"simulating {name} + {observer} on {sc.name}: {sc.duration:g} s at {1 / sc.dt:g} Hz")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DOBCStabilityWarning)
+        result = simulate(sc.plant, ctrl, sc.reference, sc.duration, mode="sampled", dt=sc.dt)
+    say(f"writing {target} ({len(result.t)} samples at {fps:g} frames a second)")
+    _io.output_dir(target.parent, "out")  # only now: bad input leaves nothing behind
+    path = export_html(sc.nominal, result, target, fps=fps)
+    return AnimatedRun(path, result, sc.name, name, observer, found)
