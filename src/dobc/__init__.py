@@ -13,6 +13,7 @@ from .errors import (
     DOBCError,
     InvalidParameterError,
     ModelError,
+    OutputError,
     RobotFileNotFoundError,
     SimulationError,
     UnknownNameError,
@@ -22,7 +23,7 @@ from .observers import Observer, PaperObserver, TorqueNDOB
 from .plant import Plant, StepTorque
 from .results import Result
 from .robot import RobotModel, example_robot_names
-from .simulate import simulate
+from .simulate import Simulator, simulate
 
 __version__ = "0.1.0"
 
@@ -36,6 +37,7 @@ __all__ = [
     "InvalidParameterError",
     "ModelError",
     "Observer",
+    "OutputError",
     "PDPlusController",
     "PaperDOBController",
     "PaperObserver",
@@ -44,6 +46,7 @@ __all__ = [
     "RobotFileNotFoundError",
     "RobotModel",
     "SimulationError",
+    "Simulator",
     "StepTorque",
     "TorqueNDOB",
     "UnknownNameError",

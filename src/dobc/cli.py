@@ -1,17 +1,35 @@
 """The ``dobc`` command: argument parsing and error-to-exit-code only.
 
-Exit codes: 0 success, 2 bad input (one line on stderr, no traceback), 1 anything
-else (traceback only with ``--debug``).
+The contract, for every command:
+
+- exit 0 on success;
+- exit 2 on bad input, with one line on stderr that names the problem — the path,
+  the robot name and the known ones, the argument and its allowed range — and, for a
+  malformed command line, a second line pointing to ``dobc <command> --help``; never a
+  traceback. Bad input is a `DOBCError` from the library, an argparse error, or an
+  `OSError` about a path given on the command line (``--out`` that cannot be written:
+  a file in the way, no permission, a full disk);
+- exit 1 on a failure that is not the user's: one line naming the exception, the
+  traceback only with ``--debug`` (accepted before or after the command's name);
+- exit 130 on Ctrl-C, one line.
+
+Each command checks its ``--out`` before it runs (`dobc._io.check_output_path`), so a
+bad one fails in a second, not after the simulation, and leaves nothing behind.
+Warnings raised during a run are printed as one line each.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import traceback
+import warnings
 from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
 
-from .errors import DOBCError, InvalidParameterError
+from .errors import DOBCError
 
 __all__ = ["main"]
 
@@ -21,11 +39,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     from . import _io, paper
 
-    periods = tuple(args.periods) if args.periods else paper.DEFAULT_PERIODS
-    for dt in periods:
-        if not dt > 0:
-            raise InvalidParameterError(f"--periods must be > 0 [s], got {dt:g}")
-    out = _io.output_dir(args.out)  # fail before running, not after
+    periods = paper.check_periods(args.periods or paper.DEFAULT_PERIODS, "--periods")
+    out = _io.check_output_path(args.out, "--out", folder=True)  # fail before running
     start = time.perf_counter()
     exp = paper.run(periods, progress=(lambda msg: print(f"  {msg}", file=sys.stderr)))
     files = paper.write(exp, out)
@@ -38,7 +53,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     from . import _io, compare, scenarios
 
-    out = _io.output_dir(args.out)
+    out = _io.check_output_path(args.out, "--out", folder=True)  # created when written
     sc = scenarios.make_scenario(
         args.robot,
         payload_kg=args.payload,
@@ -132,42 +147,367 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     cmp_.set_defaults(func=_cmd_compare)
 
 
-#: One function a command, each adding its subparser; the order is that of ``--help``.
-_COMMANDS = (_add_reproduce, _add_compare)
+def _cmd_animate(args: argparse.Namespace) -> int:
+    import time
 
+    from . import viz
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="dobc", description="Disturbance-observer-based tracking control on Pinocchio."
+    start = time.perf_counter()
+    run = viz.animate_scenario(
+        args.robot,
+        args.out,
+        controller=args.controller,
+        duration=args.duration,
+        dt=args.dt,
+        fps=args.fps,
+        locked_joints=args.locked_joints,
+        progress=lambda msg: print(f"  {msg}", file=sys.stderr),
     )
-    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
-    sub = parser.add_subparsers(dest="command", required=True)
-    for add in _COMMANDS:
-        add(sub)
-    return parser
+    for message in run.warnings:
+        print(f"  warning: {message}", file=sys.stderr)
+    s = run.result.summary()
+    outcome = f"; diverged: {run.result.reason}" if run.result.diverged else ""
+    print(
+        f"wrote {run.path} ({run.path.stat().st_size / 1e6:.1f} MB) in"
+        f" {time.perf_counter() - start:.1f} s: {run.robot}, {run.controller} + {run.observer},"
+        f" rms error {s['rms_error']:.3g} rad{outcome}"
+    )
+    return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``dobc`` console script."""
-    parser = _parser()
-    args = parser.parse_args(argv)
+def _add_animate(sub: argparse._SubParsersAction) -> None:
+    from .viz import DEFAULT_ANIMATION_CONTROLLER
+
+    ani = sub.add_parser(
+        "animate",
+        help="one controller on the compare scenario, as a self-contained HTML animation",
+        description="Simulate the scenario of `dobc compare` with one controller and write a"
+        " self-contained HTML page (meshcat, offline, no server) that plays the run, the"
+        " reference as a translucent ghost.",
+    )
+    ani.add_argument(
+        "--robot",
+        required=True,
+        help="'two_link', an example-robot-data name (ur5, panda, ...) or a URDF path",
+    )
+    ani.add_argument("--out", required=True, help="the HTML file to write (folder created)")
+    ani.add_argument(
+        "--controller",
+        default=DEFAULT_ANIMATION_CONTROLLER,
+        metavar="NAME[+OBSERVER]",
+        help="paper, damped_dob, computed_torque or pd_plus, optionally +paper, +ndob or"
+        " +none (alone: with its observer); default %(default)s, the comparison's best",
+    )
+    # plain floats: the library checks them and says what it expected (exit 2)
+    ani.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
+    ani.add_argument("--dt", type=float, default=1e-3, metavar="S", help="control period [s]")
+    ani.add_argument(
+        "--fps", type=float, default=30.0, metavar="HZ", help="animation frames a second"
+    )
+    ani.add_argument(
+        "--locked-joints", nargs="+", metavar="JOINT", help="joints to lock (default: fingers)"
+    )
+    ani.set_defaults(func=_cmd_animate)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from . import sweep
+
+    study = sweep.load_study(args.robot, args.samples, args.seed, args.config)
+    last: list = []
+    bar = None
+
+    def progress(p) -> None:  # a tqdm bar: done, failed, time left
+        nonlocal bar
+        last[:] = [p]
+        if bar is None:  # the study checked, the files ready: say what runs where
+            where = args.scheduler or f"{args.workers or os.cpu_count() or 1} local worker(s)"
+            print(
+                f"sweep on {study.robot}: {study.n_runs} runs ({study.samples} sampled"
+                f" plant(s) x {study.runs_per_sample}), {p.total - p.done} to run on {where}",
+                file=sys.stderr,
+            )
+            bar = tqdm(
+                total=p.total, initial=p.done, unit="run", desc="sweep", file=sys.stderr,
+                dynamic_ncols=True, mininterval=0.5,
+            )  # fmt: skip
+        bar.set_postfix_str(f"failed {p.failed + p.lost}, diverged {p.diverged}", refresh=False)
+        bar.update(p.done - bar.n)
+
+    start = time.perf_counter()
     try:
-        return int(args.func(args))
-    except DOBCError as exc:
-        print(f"dobc {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        outcome = sweep.run(
+            study, args.out, workers=args.workers, scheduler=args.scheduler,
+            resume=args.resume, progress=progress,
+        )  # fmt: skip
     except KeyboardInterrupt:
-        print(f"dobc {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:
-        if args.debug:
-            traceback.print_exc()
+        if bar is not None:
+            bar.close()
+        done = f"{last[0].done} of {last[0].total} runs" if last else "no runs"
         print(
-            f"dobc {args.command}: internal error: {type(exc).__name__}: {exc}"
-            " (rerun with --debug for the traceback)",
+            f"dobc sweep: interrupted: {done} recorded in {Path(args.out) / 'runs.csv'};"
+            " the same command with --resume continues",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = sweep.summarize(args.out)
+    print(summary.markdown)
+    print(
+        f"recorded {outcome.new} runs in {time.perf_counter() - start:.1f} s"
+        f" ({outcome.failed} failed, {outcome.diverged} diverged);"
+        f" {outcome.recorded} of {outcome.total} in {outcome.path}"
+        + (f"; dropped {outcome.repaired} broken line(s) on resume" if outcome.repaired else "")
+    )
+    print(f"wrote {', '.join(f.name for f in summary.files)} to {Path(args.out)}")
+    if outcome.lost:
+        print(
+            f"dobc sweep: {outcome.lost} runs never came back from their workers;"
+            " the same command with --resume runs them",
             file=sys.stderr,
         )
         return 1
+    return 0
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    swp = sub.add_parser(
+        "sweep",
+        help="robustness study: perturbed plants x gains x controllers, local or on Dask",
+        description="Run N sampled true plants (mass, inertia, payload, friction) x a grid of"
+        " gain and observer-bandwidth factors x controllers, each a sampled simulation;"
+        " append each run to DIR/runs.csv as it finishes, then write summary.md and plots."
+        " Local by default (one process a core); on a dask.distributed cluster with"
+        " --scheduler. Ctrl-C keeps what is recorded; --resume continues.",
+    )
+    swp.add_argument(
+        "--robot",
+        required=True,
+        metavar="NAME|PATH",
+        help="'two_link', an example-robot-data name (ur5, panda, ...) or a URDF path",
+    )
+    # plain ints: the library checks the ranges and says what it expected (exit 2)
+    swp.add_argument("--samples", type=int, required=True, metavar="N", help="sampled plants")
+    swp.add_argument("--seed", type=int, required=True, metavar="S", help="seed of every draw")
+    swp.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    swp.add_argument(
+        "--config",
+        metavar="study.toml",
+        help="duration, dt, controllers, grid, perturbation distributions (see README)",
+    )
+    swp.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run on this dask.distributed scheduler (pip install 'dobc[dask]')",
+    )
+    swp.add_argument(
+        "--workers", type=int, metavar="K", help="local worker processes (default: all cores)"
+    )
+    swp.add_argument(
+        "--resume", action="store_true", help="continue the study in DIR, skipping recorded runs"
+    )
+    swp.set_defaults(func=_cmd_sweep)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from . import _io, bench
+
+    robots = [r.strip() for r in args.robots.split(",") if r.strip()]
+    if args.json is not None:
+        _io.check_output_path(args.json, "--json", folder=False)  # fail before running
+    results = bench.bench(
+        robots, quick=args.quick, progress=lambda msg: print(f"  {msg}", file=sys.stderr)
+    )
+    print(bench.markdown(results), end="")
+    if args.json is not None:
+        print(f"wrote {bench.write_json(results, args.json)}")
+    return 0
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    from .bench import CONTROLLERS, DEFAULT_ROBOTS
+
+    bnc = sub.add_parser(
+        "bench",
+        help="per-call timings of the controllers and the simulator beside the Pinocchio floor",
+        description="For each robot, the median per-call time of (a) crba +"
+        " computeCoriolisMatrix + computeGeneralizedGravity, (b) each controller's step ("
+        + ", ".join(f"{c} with observer {o}" for c, o in CONTROLLERS)
+        + "), (c) one sampled-simulation step (controller, RK4 plant, record) on a rigid"
+        " plant without friction and (d) its floor, (a) plus its aba calls; prints the"
+        " ratios b/a and c/d and the real-time factor of a 1 kHz simulation.",
+    )
+    bnc.add_argument(
+        "--robots",
+        default=",".join(DEFAULT_ROBOTS),
+        metavar="NAME,...",
+        help=f"comma-separated names or URDF paths (default: {','.join(DEFAULT_ROBOTS)})",
+    )
+    bnc.add_argument("--json", metavar="PATH", help="also write the figures as JSON here")
+    bnc.add_argument(
+        "--quick", action="store_true", help="few calls: checks that it runs, measures nothing"
+    )
+    bnc.set_defaults(func=_cmd_bench)
+
+
+#: One function a command, each adding its subparser; the order is that of ``--help``.
+_COMMANDS = (_add_reproduce, _add_compare, _add_animate, _add_sweep, _add_bench)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are two lines: what is wrong, where to look.
+
+    (argparse's own prints the whole usage first.) Subparsers inherit the class.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {_one_line(message)}\n(see '{self.prog} --help')\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="dobc", description="Disturbance-observer-based tracking control on Pinocchio."
+    )
+    parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in _COMMANDS:
+        add(sub)
+    # `dobc compare ... --debug` too: SUPPRESS keeps the top-level value when absent
+    for command in sub.choices.values():
+        try:
+            command.add_argument(
+                "--debug",
+                action="store_true",
+                default=argparse.SUPPRESS,
+                help="show tracebacks of internal errors",
+            )
+        except argparse.ArgumentError:  # the command defines its own
+            pass
+    return parser
+
+
+def _one_line(text: object, limit: int | None = None) -> str:
+    """``text`` on one line (arrays and C++ messages can span several)."""
+    line = " ".join(str(text).split())
+    if limit is not None and len(line) > limit:
+        line = line[: limit - 1] + "…"
+    return line
+
+
+def _user_path(args: argparse.Namespace, exc: OSError) -> tuple[str, str] | None:
+    """(verb, path) when ``exc`` is about a path given on the command line, else None.
+
+    An `OSError` on ``--out`` — the path, a file inside that folder, or the hidden
+    temporary file written beside it — or on another path argument (``--robot``) is
+    the user's to fix: exit 2.
+    """
+
+    def resolved(value: object) -> Path | None:
+        try:
+            return Path(os.fsdecode(value)).resolve()  # type: ignore[arg-type]
+        except (OSError, TypeError, ValueError):
+            return None
+
+    out = getattr(args, "out", None)
+    out_path = resolved(out) if isinstance(out, str | os.PathLike) else None
+    inputs = [
+        resolved(v)
+        for k, v in vars(args).items()
+        if k not in ("out", "command", "func", "debug") and isinstance(v, str | os.PathLike)
+    ]
+    for name in (exc.filename, getattr(exc, "filename2", None)):
+        f = resolved(name) if name else None
+        if f is None:
+            continue
+        if out_path is not None and (
+            f == out_path
+            or out_path in f.parents
+            or (f.parent == out_path.parent and f.name.startswith(f".{out_path.name}."))
+        ):
+            return "write", os.fsdecode(name)
+        if f in inputs:
+            return "read", os.fsdecode(name)
+    return None
+
+
+def _show_warning(command: str):
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        print(f"dobc {command}: warning: {_one_line(message)}", file=sys.stderr)
+
+    return show
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``dobc`` console script; returns the exit code (see the module)."""
+    for stream in (sys.stdout, sys.stderr):  # a message must never fail to print
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None:
+            try:
+                reconfigure(errors="backslashreplace")
+            except (ValueError, OSError):  # pragma: no cover - a closed stream
+                pass
+    parser = _parser()
+    try:
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # said by the command's parser, so the hint names its --help
+            commands = next(
+                a for a in parser._actions if isinstance(a, argparse._SubParsersAction)
+            ).choices
+            commands.get(args.command, parser).error(f"unrecognized arguments: {' '.join(extra)}")
+    except SystemExit as exc:  # --help (0) or a malformed command line (2)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    except KeyboardInterrupt:
+        print("dobc: interrupted", file=sys.stderr)
+        return 130
+    command = args.command
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning(command)
+            return int(args.func(args))
+    except DOBCError as exc:
+        if args.debug:  # where in the library it was refused
+            traceback.print_exc()
+        print(f"dobc {command}: error: {_one_line(exc) or type(exc).__name__}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dobc {command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `dobc compare ... | head`: stop quietly
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass
+        return 1
+    except OSError as exc:
+        about = _user_path(args, exc)
+        if about is not None:
+            if args.debug:
+                traceback.print_exc()
+            verb, path = about
+            reason = exc.strerror or _one_line(exc)
+            print(f"dobc {command}: error: cannot {verb} {path}: {reason}", file=sys.stderr)
+            return 2
+        return _internal(command, exc, args.debug)
+    except Exception as exc:
+        return _internal(command, exc, args.debug)
+
+
+def _internal(command: str, exc: BaseException, debug: bool) -> int:
+    if debug:
+        traceback.print_exception(exc)
+    print(
+        f"dobc {command}: internal error: {type(exc).__name__}: {_one_line(exc, 300)}"
+        " (rerun with --debug for the traceback)",
+        file=sys.stderr,
+    )
+    return 1
 
 
 if __name__ == "__main__":
