@@ -26,20 +26,7 @@ def vector(value: object, size: int, name: str) -> np.ndarray:
 
 def gain(value: object, size: int, name: str, *, strictly_positive: bool = True) -> np.ndarray:
     """A scalar or per-joint gain as a vector of ``size``; positive (or non-negative)."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(
-            f"{name} must be a number or {size} numbers, got {value!r}"
-        ) from exc
-    if arr.ndim == 0:
-        arr = np.full(size, float(arr))
-    elif arr.ndim != 1 or arr.shape[0] != size:
-        raise DimensionError(
-            f"{name} must be a scalar or have size {size} (one per joint), got shape {arr.shape}"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise InvalidParameterError(f"{name} must be finite, got {arr}")
+    arr = per_joint(value, size, name)
     if strictly_positive and not np.all(arr > 0):
         raise InvalidParameterError(f"{name} must be > 0, got {arr}")
     if not strictly_positive and not np.all(arr >= 0):

@@ -503,7 +503,29 @@ class DampedDOBController(Controller):
         return dyn.M @ a_d + dyn.C @ v_d + dyn.G + self.kp * E + self.kd * Edot
 
 
-class ComputedTorqueController(Controller):
+class _PDWithObserver(Controller):
+    """A law with gains (K_p, K_d) beside an observer that needs only the applied torque
+    (the NDOB, or a custom one): what computed torque and PD+ share."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        kp: float | np.ndarray,
+        kd: float | np.ndarray,
+        *,
+        observer: str | Observer | None = None,
+        observer_bandwidth: float | np.ndarray | None = None,
+        torque_limit: float | np.ndarray | None = None,
+    ) -> None:
+        self.kp = check.gain(kp, robot.nv, "kp")
+        self.kd = check.gain(kd, robot.nv, "kd", strictly_positive=False)
+        obs = _build_observer(
+            robot, observer, observer_bandwidth, controller=type(self).__name__, paper=False
+        )
+        super().__init__(robot, obs, torque_limit=torque_limit)
+
+
+class ComputedTorqueController(_PDWithObserver):
     """Computed torque (inverse dynamics) with PD on the error, plus optional d̂.
 
         τ = M_n(q) (q̈_d + K_d Ė + K_p E) + C_n(q, q̇) q̇ + G_n(q) + d̂
@@ -532,28 +554,11 @@ class ComputedTorqueController(Controller):
 
     name = "computed_torque"
 
-    def __init__(
-        self,
-        robot: RobotModel,
-        kp: float | np.ndarray,
-        kd: float | np.ndarray,
-        *,
-        observer: str | Observer | None = None,
-        observer_bandwidth: float | np.ndarray | None = None,
-        torque_limit: float | np.ndarray | None = None,
-    ) -> None:
-        self.kp = check.gain(kp, robot.nv, "kp")
-        self.kd = check.gain(kd, robot.nv, "kd", strictly_positive=False)
-        obs = _build_observer(
-            robot, observer, observer_bandwidth, controller=type(self).__name__, paper=False
-        )
-        super().__init__(robot, obs, torque_limit=torque_limit)
-
     def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
         return dyn.M @ (a_d + self.kd * Edot + self.kp * E) + dyn.C @ v + dyn.G
 
 
-class PDPlusController(Controller):
+class PDPlusController(_PDWithObserver):
     """PD+ (Paden & Panja 1988): feedforward along the reference plus PD, optional d̂.
 
         τ = M_n(q) q̈_d + C_n(q, q̇) q̇_d + G_n(q) + K_p E + K_d Ė + d̂
@@ -581,23 +586,6 @@ class PDPlusController(Controller):
     """
 
     name = "pd_plus"
-
-    def __init__(
-        self,
-        robot: RobotModel,
-        kp: float | np.ndarray,
-        kd: float | np.ndarray,
-        *,
-        observer: str | Observer | None = None,
-        observer_bandwidth: float | np.ndarray | None = None,
-        torque_limit: float | np.ndarray | None = None,
-    ) -> None:
-        self.kp = check.gain(kp, robot.nv, "kp")
-        self.kd = check.gain(kd, robot.nv, "kd", strictly_positive=False)
-        obs = _build_observer(
-            robot, observer, observer_bandwidth, controller=type(self).__name__, paper=False
-        )
-        super().__init__(robot, obs, torque_limit=torque_limit)
 
     def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
         return dyn.M @ a_d + dyn.C @ v_d + dyn.G + self.kp * E + self.kd * Edot

@@ -518,6 +518,24 @@ class Simulator:
             done = True
             return stop(rows, reason)
 
+        def rigid_rk4() -> None:
+            # the plant over one period, τ held, its acceleration aba alone: RK4 with each
+            # stage state one small product on the table [q, v, a₁…a₄] (views[cur])
+            nonlocal cur
+            A, q, v, a1, a2, a3, a4, _, nxt, _ = views[cur]
+            for s in range(substeps):
+                if s:
+                    A, q, v, a1, a2, a3, a4, _, nxt, _ = views[cur]
+                    copyto(a1, aba(model, pdata, q, v, ktau))
+                C2d(A, QV_out)
+                copyto(a2, aba(model, pdata, qs, vs, ktau))
+                C3d(A, QV_out)
+                copyto(a3, aba(model, pdata, qs, vs, ktau))
+                C4d(A, QV_out)
+                copyto(a4, aba(model, pdata, qs, vs, ktau))
+                CFd(A, nxt)
+                cur ^= 1
+
         def step() -> bool:
             nonlocal k, cur
             if done:
@@ -574,18 +592,7 @@ class Simulator:
                 return finish(k, "")
             # the plant over one period, τ held (zero-order hold)
             if tabulated_aba:
-                for s in range(substeps):
-                    if s:
-                        A, q, v, a1, a2, a3, a4, qv, nxt, vdot = views[cur]
-                        copyto(a1, aba(model, pdata, q, v, ktau))
-                    C2d(A, QV_out)
-                    copyto(a2, aba(model, pdata, qs, vs, ktau))
-                    C3d(A, QV_out)
-                    copyto(a3, aba(model, pdata, qs, vs, ktau))
-                    C4d(A, QV_out)
-                    copyto(a4, aba(model, pdata, qs, vs, ktau))
-                    CFd(A, nxt)
-                    cur ^= 1
+                rigid_rk4()
             elif same_space:
                 for s in range(substeps):
                     ts = t + s * h
@@ -616,7 +623,7 @@ class Simulator:
                 return False
             if k >= first_bad:
                 return finish(k, "non-finite reference")
-            A, q, v, a1, a2, a3, a4, qv, nxt, vdot = views[cur]
+            _, q, v, a1, _, _, _, qv, _, vdot = views[cur]
             finite = kstep(q, v, qd_tab[k], vd_tab[k], ad_tab[k], dt, False) is not None
             a = aba(model, pdata, q, v, ktau)
             copyto(a1, a)
@@ -631,18 +638,7 @@ class Simulator:
             if k == n_steps:
                 k += 1
                 return finish(k, "")
-            for s in range(substeps):
-                if s:
-                    A, q, v, a1, a2, a3, a4, qv, nxt, vdot = views[cur]
-                    copyto(a1, aba(model, pdata, q, v, ktau))
-                C2d(A, QV_out)
-                copyto(a2, aba(model, pdata, qs, vs, ktau))
-                C3d(A, QV_out)
-                copyto(a3, aba(model, pdata, qs, vs, ktau))
-                C4d(A, QV_out)
-                copyto(a4, aba(model, pdata, qs, vs, ktau))
-                CFd(A, nxt)
-                cur ^= 1
+            rigid_rk4()
             k += 1
             return True
 
