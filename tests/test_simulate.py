@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -131,15 +133,19 @@ def test_zero_order_hold_destabilises_the_undamped_law_at_the_predicted_rate(nom
     omega = np.sqrt(np.linalg.eigvals(np.linalg.solve(M, tl.PAPER_GAINS.kp * np.eye(2))).real.max())
     for dt in (1e-3, 5e-4):
         ctrl = paper_controller(nominal, observer=False)
-        r = dobc.simulate(
-            nominal, ctrl, dobc.trajectories.Constant(q_c), 2.0, mode="sampled", dt=dt,
-            q0=q_c + np.array([1e-4, 0.0]),
-        )  # fmt: skip
+        with pytest.warns(dobc.DOBCStabilityWarning, match="has no damping") as caught:
+            r = dobc.simulate(
+                nominal, ctrl, dobc.trajectories.Constant(q_c), 2.0, mode="sampled", dt=dt,
+                q0=q_c + np.array([1e-4, 0.0]),
+            )  # fmt: skip
         e = np.linalg.norm(r.E, axis=1)
         w = round(0.2 / dt)
         env = np.array([e[i : i + w].max() for i in range(0, e.size - w, w)])
         rate = np.polyfit(np.arange(env.size) * 0.2, np.log(env), 1)[0]
         assert rate == pytest.approx(omega**2 * dt / 4, rel=0.15)
+        # the warning states that growth, judged where the run starts (not at neutral)
+        said = re.search(r"grows like e\^\(t/([0-9.]+) s\)", str(caught[0].message))
+        assert said and 1.0 / float(said.group(1)) == pytest.approx(rate, rel=0.15)
 
 
 def test_sampled_mode_runs_the_same_observer_as_controller_step(nominal, true_robot):

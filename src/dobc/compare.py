@@ -156,9 +156,10 @@ def compare(
     results: dict[tuple[str, str], Result] = {}
     rows: list[dict] = []
     found: dict[tuple[str, str], list[str]] = {}
+    q_start = scenario.reference(0.0).q  # where the runs start: the modes depend on M_n(q)
     for name, obs in configurations:
         ctrl = make_controller(name, obs, scenario.nominal, scenario.dt)
-        found[(name, obs)] = stability_warnings(ctrl, scenario.dt)
+        found[(name, obs)] = stability_warnings(ctrl, scenario.dt, q=q_start)
         start = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DOBCStabilityWarning)

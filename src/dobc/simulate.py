@@ -106,10 +106,7 @@ def simulate(
         )  # fmt: skip
     if mode == "sampled":
         dt, substeps = _sampling(dt, substeps, duration)
-        from .gains import DOBCStabilityWarning, stability_warnings
-
-        for message in stability_warnings(controller, dt):
-            warnings.warn(message, DOBCStabilityWarning, stacklevel=2)
+        _warn_stability(controller, dt, q0)
         saved = controller.state
         try:
             sim = Simulator(
@@ -120,6 +117,16 @@ def simulate(
         finally:  # the run drove the controller's own step: give it its state back
             controller._kernel.z[:] = saved
     raise InvalidParameterError(f"mode must be 'continuous' or 'sampled', got {mode!r}")
+
+
+def _warn_stability(controller: Controller, dt: float, q0: np.ndarray) -> None:
+    """Each of `dobc.gains.stability_warnings` for ``controller`` at ``dt``, judged at the
+    run's initial configuration (the modes depend on M_n(q)), attributed to the line that
+    called `simulate` or `Simulator`."""
+    from .gains import DOBCStabilityWarning, stability_warnings
+
+    for message in stability_warnings(controller, dt, q=q0):
+        warnings.warn(message, DOBCStabilityWarning, stacklevel=3)
 
 
 def _prepare(plant, controller, reference, duration, q0, v0, velocity_bound, mode):
@@ -322,10 +329,7 @@ class Simulator:
         )
         dt, substeps = _sampling(dt, substeps, duration)
         if warn:
-            from .gains import DOBCStabilityWarning, stability_warnings
-
-            for message in stability_warnings(controller, dt):
-                warnings.warn(message, DOBCStabilityWarning, stacklevel=2)
+            _warn_stability(controller, dt, q0)
         info.update(dt=dt, substeps=substeps)
         self.plant, self.controller, self.dt, self.substeps = plant, controller, dt, substeps
         self.duration = duration

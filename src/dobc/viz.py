@@ -889,7 +889,7 @@ def animate_scenario(
     if sc.dt > sc.duration:  # simulate says so too, but only after our progress line
         raise InvalidParameterError(f"dt ({sc.dt} s) must not exceed duration ({sc.duration} s)")
     ctrl = make_controller(name, observer, sc.nominal, sc.dt)
-    found = stability_warnings(ctrl, sc.dt)
+    found = stability_warnings(ctrl, sc.dt, q=sc.reference(0.0).q)
     say(f"simulating {name} + {observer} on {sc.name}: {sc.duration:g} s at {1 / sc.dt:g} Hz")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DOBCStabilityWarning)
