@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from dataclasses import dataclass
@@ -109,9 +110,25 @@ def screenshot(chromium: str, page: Path, *, budget_ms: int = 6000) -> np.ndarra
             f"--screenshot={png}",
             page.resolve().as_uri(),
         ]
-        proc = subprocess.run(cmd, capture_output=True, timeout=300, stdin=subprocess.DEVNULL)
+        tail = ""
+        # headless Chromium's virtual-time budget now and then never ends on a large page
+        # (seen once in a few dozen runs, on a loaded machine): such a run is killed with
+        # its whole process group and tried again; three hangs in a row fail the test
+        for _attempt in range(3):
+            proc = subprocess.Popen(
+                cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                stdin=subprocess.DEVNULL, start_new_session=True,
+            )  # fmt: skip
+            try:
+                _, err = proc.communicate(timeout=90)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                _, err = proc.communicate()
+                tail = "timed out after 90 s; " + err.decode(errors="replace")[-1500:]
+                continue
+            tail = err.decode(errors="replace")[-2000:]
+            break
     if not png.is_file():
-        tail = proc.stderr.decode(errors="replace")[-2000:]
         raise AssertionError(f"Chromium wrote no screenshot (exit {proc.returncode}): {tail}")
     keep(page, png)
     image = np.asarray(Image.open(png).convert("RGB"), dtype=np.int16)
