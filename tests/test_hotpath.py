@@ -18,7 +18,7 @@ import pytest
 
 import dobc
 import dobc.controllers as dc
-from dobc import compare
+from dobc import _jit, compare
 from dobc.controllers import (
     ComputedTorqueController,
     DampedDOBController,
@@ -77,12 +77,32 @@ def _close(a, b, scale=None):
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * scale)
 
 
-@pytest.fixture(params=["blocks", "scalar"])
+def _need_numba() -> None:
+    if _jit.kernel() is None:
+        pytest.skip("numba is not installed (the `fast` extra) or DOBC_JIT=0")
+
+
+@pytest.fixture(params=["blocks", "scalar", "jit"])
 def combine(request, monkeypatch):
-    """Both ways the step forms its outputs: per-joint diagonal blocks, or (as above
-    `_BLOCK_PRODUCT_MAX_NV` joints) scalar blocks after a small product."""
+    """Every way the step forms its outputs: numpy calls with per-joint diagonal blocks,
+    or (as above `_BLOCK_PRODUCT_MAX_NV` joints) scalar blocks after a small product;
+    or the compiled arithmetic of `dobc._jit`."""
+    if request.param == "jit":
+        _need_numba()
+    else:
+        monkeypatch.setenv(_jit.ENV, "0")
     if request.param == "scalar":
         monkeypatch.setattr(dc, "_BLOCK_PRODUCT_MAX_NV", 0)
+    return request.param
+
+
+@pytest.fixture(params=["numba", "numpy"])
+def backend(request, monkeypatch):
+    """The compiled step and the numpy one: each test that takes this runs on both."""
+    if request.param == "numba":
+        _need_numba()
+    else:
+        monkeypatch.setenv(_jit.ENV, "0")
     return request.param
 
 
@@ -94,7 +114,9 @@ def test_step_is_the_torque_then_explicit_euler(robot_name, limit, combine, requ
     robot = request.getfixturevalue(robot_name)
     for name, ctrl in _controllers(robot, limit).items():
         fast = ctrl._kernel.fast
-        assert fast == (name != "damped/inconsistent-paper" or combine == "blocks"), name
+        assert fast == (name != "damped/inconsistent-paper" or combine != "scalar"), name
+        backend = ("numba" if combine == "jit" else "numpy") if fast else "python"
+        assert ctrl._kernel.backend == backend, name
         for seed in range(3):
             q, v, q_d, v_d, a_d, dhat0 = _point(robot, seed)
             ctrl.reset(q, v, dhat0 if ctrl.observer is not None else None)
@@ -113,7 +135,56 @@ def test_step_is_the_torque_then_explicit_euler(robot_name, limit, combine, requ
                 x0 = ctrl.state
 
 
-def test_step_returns_a_read_only_buffer_and_allocates_nothing(panda):
+@pytest.mark.parametrize("limit", [None, 0.5], ids=["free", "saturating"])
+def test_the_compiled_step_takes_any_float64_vector_and_equals_numpy(panda, limit, monkeypatch):
+    """Read-only and strided float64 vectors go through the compiled arithmetic itself
+    (no fallback to numpy), and its τ, d̂, E, G_n, next state and saturation flags agree
+    with the numpy step's to 1e-12 of their size."""
+    _need_numba()
+    compiled, verdicts = _jit.kernel(), []
+
+    def spy(*args):
+        verdicts.append(compiled(*args))
+        return verdicts[-1]
+
+    monkeypatch.setattr(_jit, "_compiled", [spy])
+    jitted = _controllers(panda, limit)
+    monkeypatch.setenv(_jit.ENV, "0")
+    plain = _controllers(panda, limit)
+    n, rows = panda.nv, (dc.REC_G, dc.REC_TAU, dc.REC_DHAT, dc.REC_E)
+    steps = 0
+    for name, ctrl in jitted.items():
+        ref = plain[name]
+        assert ctrl._kernel.backend == "numba" and ref._kernel.backend == "numpy", name
+        for seed in range(3):
+            point = _point(panda, seed)
+            q, v, q_d, v_d, a_d = point[:5]
+            read_only = [_read_only(x) for x in (q, v, q_d)]
+            strided = [np.repeat(x, 2)[::2] for x in (v_d, a_d)]
+            for c in (ctrl, ref):
+                c.reset(q, v, point[5] if c.observer is not None else None)
+            for _ in range(2):
+                tau = ctrl.step(*read_only, *strided, 1e-3).copy()
+                steps += 1
+                expected = ref.step(q, v, q_d, v_d, a_d, 1e-3)
+                _close(tau, expected)
+                if ref.state.size:
+                    _close(ctrl.state, ref.state)
+                for r in rows:
+                    cut = slice(r * n, (r + 1) * n)
+                    _close(ctrl._kernel.record[cut], ref._kernel.record[cut])
+                if limit is not None:
+                    np.testing.assert_array_equal(ctrl._kernel.saturated, ref._kernel.saturated)
+    assert verdicts == [_jit.OK] * steps
+
+
+def _read_only(x):
+    x = x.copy()
+    x.flags.writeable = False
+    return x
+
+
+def test_step_returns_a_read_only_buffer_and_allocates_nothing(panda, backend):
     ctrl = compare.make_controller("pd_plus", "ndob", panda, 1e-3)
     q, v, q_d, v_d, a_d, _ = _point(panda, 1)
     ctrl.reset(q, v)
@@ -139,7 +210,7 @@ def test_views_of_pinocchio_data_follow_the_state(panda):
 
 
 @pytest.mark.parametrize("controller, observer", BENCH_CONTROLLERS)
-def test_ten_thousand_steps_do_not_grow_memory(panda, controller, observer):
+def test_ten_thousand_steps_do_not_grow_memory(panda, controller, observer, backend):
     ctrl = compare.make_controller(controller, observer, panda, 1e-3)
     q, v, q_d, v_d, a_d, _ = _point(panda, 2)
     ctrl.reset(q, v)
@@ -157,7 +228,7 @@ def test_ten_thousand_steps_do_not_grow_memory(panda, controller, observer):
     assert grown < 10_000, f"{grown} bytes after 10⁴ steps"
 
 
-def test_ten_thousand_simulation_steps_do_not_grow_memory(panda):
+def test_ten_thousand_simulation_steps_do_not_grow_memory(panda, backend):
     plant = dobc.Plant(panda.perturbed(mass_scale=1.2))
     ctrl = compare.make_controller("damped_dob", "paper", panda, 1e-3)
     ref = dobc.scenarios.exercising_reference(panda)
@@ -197,7 +268,7 @@ ARGS = ["q", "v", "q_d", "v_d", "a_d"]
 )
 @pytest.mark.parametrize("controller, observer", BENCH_CONTROLLERS)
 def test_each_bad_input_is_named_and_leaves_the_state(
-    two_link, controller, observer, arg, bad, kind, message
+    two_link, controller, observer, arg, bad, kind, message, backend
 ):
     ctrl = compare.make_controller(controller, observer, two_link, 1e-3)
     good = dict(zip(ARGS, _point(two_link, 3)[:5], strict=True))
@@ -209,7 +280,7 @@ def test_each_bad_input_is_named_and_leaves_the_state(
     np.testing.assert_array_equal(ctrl.state, x)
 
 
-def test_lists_and_integers_are_accepted_as_numbers(two_link):
+def test_lists_and_integers_are_accepted_as_numbers(two_link, backend):
     ctrl = compare.make_controller("pd_plus", "ndob", two_link, 1e-3)
     q, v, q_d, v_d, a_d, _ = _point(two_link, 4)
     ctrl.reset(q, v)
@@ -224,7 +295,7 @@ def test_lists_and_integers_are_accepted_as_numbers(two_link):
     assert x.shape == (2,)
 
 
-def test_a_torque_that_overflows_is_refused(two_link):
+def test_a_torque_that_overflows_is_refused(two_link, backend):
     ctrl = PDPlusController(two_link, 1e308, 0.0)
     ctrl.reset(np.zeros(2), np.zeros(2))
     with pytest.raises(dobc.InvalidParameterError, match="overflows float64"):
@@ -408,7 +479,7 @@ def test_a_result_without_saturation_has_none(two_link):
                     saturated=np.zeros((3, 2), dtype=bool))  # fmt: skip
 
 
-def test_reset_rereads_the_gains_and_keeps_the_step(two_link):
+def test_reset_rereads_the_gains_and_keeps_the_step(two_link, backend):
     ctrl = PDPlusController(two_link, 100.0, 10.0, observer="ndob", observer_bandwidth=5.0)
     q, v, q_d, v_d, a_d, _ = _point(two_link, 8)
     step = ctrl.step

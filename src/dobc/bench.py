@@ -8,7 +8,10 @@ alike):
 (a) ``floor_step_us``: the floor of a controller step — ``crba`` +
     ``computeCoriolisMatrix`` + ``computeGeneralizedGravity`` on the nominal model;
 (b) ``controller_step_us``: `Controller.step` of each controller of `CONTROLLERS`, built
-    by `dobc.compare.make_controller` with `dobc.default_gains` at 1 kHz;
+    by `dobc.compare.make_controller` with `dobc.default_gains` at 1 kHz, called directly
+    in the timing loop as the floor's function is; with numba, the arithmetic after
+    Pinocchio is compiled (`dobc._jit`), and the table adds the same steps on the numpy
+    backend, measured in the same run;
 (c) ``sim_step_us``: one `dobc.simulate.Simulator.step` — the damped DOB's step, the
     plant's RK4 over the period (``substeps`` × 4 ``aba``), the record — on a rigid true
     plant (masses × 1.2, no friction, no external torque: its acceleration is ``aba``
@@ -34,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from . import _jit
 from .compare import make_controller
 from .controllers import Controller
 from .errors import InvalidParameterError
@@ -87,6 +91,10 @@ class RobotBench:
     aba_calls: int = 0
     sim_friction_us: float = float("nan")
     reference_us: float = float("nan")
+    #: how `Controller.step` did its arithmetic: "numba" (`dobc._jit`) or "numpy"
+    backend: str = "numpy"
+    #: with numba: the same steps on the numpy backend, measured in the same run
+    numpy_controller_step_us: dict[str, float] = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     @property
@@ -107,6 +115,21 @@ def _timer(fn: Callable[[], object], calls: int) -> Callable[[], float]:
         start = time.perf_counter_ns()
         for _ in range(calls):
             fn()
+        return (time.perf_counter_ns() - start) / calls / 1e3
+
+    return batch
+
+
+def _step_timer(step: Callable[..., object], args: tuple, calls: int) -> Callable[[], float]:
+    """A batch of ``calls`` calls of ``step(q, v, q_d, v_d, a_d, dt)``, called directly
+    (no wrapper frame around it, as the floor's batch calls its one function): µs per call.
+    """
+    q, v, q_d, v_d, a_d, dt = args
+
+    def batch() -> float:
+        start = time.perf_counter_ns()
+        for _ in range(calls):
+            step(q, v, q_d, v_d, a_d, dt)
         return (time.perf_counter_ns() - start) / calls / 1e3
 
     return batch
@@ -165,13 +188,20 @@ def bench_robot(
 
     batches = {"floor": _timer(floor, calls), "aba": _timer(lambda: aba(pm, pd, q, v, tau), calls)}
     controllers: dict[str, Controller] = {}
+    args = (q, v, q_d, v_d, a_d, dt)
     for name, obs in CONTROLLERS:
         c = make_controller(name, obs, nominal, dt)
         c.reset(q, v)
         controllers[name] = c
-        batches[name] = _timer(
-            lambda step=c.step: step(q, v, q_d, v_d, a_d, dt), calls
-        )  # fmt: skip
+        batches[name] = _step_timer(c.step, args, calls)
+    backend = controllers[CONTROLLERS[0][0]]._kernel.backend
+    if backend == "numba":  # the same steps without the compiled arithmetic, same run
+        with _jit.disabled():
+            for name, obs in CONTROLLERS:
+                c = make_controller(name, obs, nominal, dt)
+                c.reset(q, v)
+                controllers[f"{name} (numpy)"] = c
+                batches[f"{name} (numpy)"] = _step_timer(c.step, args, calls)
     batches["reference"] = _timer(lambda: reference(t0), calls)
 
     n_sim = (repeats + 1) * sim_calls + 1
@@ -212,6 +242,10 @@ def bench_robot(
         aba_calls=aba_calls,
         sim_friction_us=med["sim_friction"],
         reference_us=med["reference"],
+        backend=backend,
+        numpy_controller_step_us={
+            name: med[f"{name} (numpy)"] for name, _ in CONTROLLERS if backend == "numba"
+        },
         extra={
             "substeps": substeps,
             "fast_path": {k: c._kernel.fast for k, c in controllers.items()},
@@ -297,9 +331,11 @@ def markdown(results: Sequence[RobotBench]) -> str:
             f" {r.realtime_factor:.1f} | {r.aba_us:.2f} × {r.aba_calls} |"
             f" {r.sim_friction_us:.1f} | {r.reference_us:.2f} |"
         )
+    backends = sorted({r.backend for r in results})
     lines = [
         "Median µs per call. (a) crba + computeCoriolisMatrix + computeGeneralizedGravity;"
-        " (b) Controller.step, observer after the +; (c) one Simulator.step of damped_dob+paper"
+        f" (b) Controller.step ({'/'.join(backends)} arithmetic after Pinocchio), observer"
+        " after the +; (c) one Simulator.step of damped_dob+paper"
         " on a rigid plant (no friction: aba only), its 4·substeps aba in (d) = (a) + aba;"
         " real time × = simulated / wall time of a whole dobc.simulate at 1 kHz;"
         " friction step = (c) with Karnopp friction; ref = one sample of the reference.",
@@ -308,6 +344,23 @@ def markdown(results: Sequence[RobotBench]) -> str:
         sep,
         *rows,
     ]
+    numpy_rows = [r for r in sorted(results, key=lambda r: r.nv) if r.numpy_controller_step_us]
+    if numpy_rows:
+        lines += [
+            "",
+            "The same controller steps with numpy calls instead of the compiled arithmetic"
+            " (what runs without numba, or with DOBC_JIT=0), same run:",
+            "",
+            "| robot | nv | floor (a) | " + " | ".join(f"{n} numpy (b/a)" for n in names) + " |",
+            "|" + "---|" * (3 + len(names)),
+        ]
+        for r in numpy_rows:
+            t = r.numpy_controller_step_us
+            lines.append(
+                f"| {r.robot} | {r.nv} | {r.floor_step_us:.2f} | "
+                + " | ".join(f"{t[n]:.2f} ({t[n] / r.floor_step_us:.2f}×)" for n in names)
+                + " |"
+            )
     if len(results) >= 2:
         lo, hi = min(results, key=lambda r: r.nv), max(results, key=lambda r: r.nv)
         worst = max(max(r.controller_ratios.values()) for r in (lo, hi))

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from . import _jit
 from . import _validation as check
 from ._dynamics import NominalDynamics
 from .errors import DimensionError, InvalidParameterError, UnknownNameError
@@ -633,8 +634,8 @@ class _Kernel:
     """
 
     __slots__ = (
-        "C", "Cv", "E", "M", "Ma", "applied", "dhat", "fast", "nominal", "rearm", "record",
-        "saturated", "step", "tau", "z",
+        "C", "Cv", "E", "M", "Ma", "applied", "backend", "dhat", "fast", "nominal", "rearm",
+        "record", "saturated", "step", "tau", "z",
     )  # fmt: skip
 
     step: Callable[..., np.ndarray]
@@ -652,6 +653,7 @@ class _Kernel:
     Ma: np.ndarray | None
     Cv: np.ndarray | None
     fast: bool
+    backend: str
 
 
 def _build_kernel(ctrl: Controller) -> _Kernel:
@@ -768,6 +770,16 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
     delta = np.zeros(n)
     saturated = np.zeros(n, dtype=bool) if limit is not None else None
     cell = [None, False, False]  # dt the coefficients were built for, uniform L, NDOB
+    jit = _jit.kernel()  # the compiled arithmetic after Pinocchio, or None (numpy calls)
+    P = _jit.coefficients_array(n)
+    F = np.zeros(_jit.F_SIZE, dtype=np.int64)
+    F[_jit.F_CT] = law == "ct"
+    F[_jit.F_OBS] = has_obs
+    F[_jit.F_CT_OF_VD] = ct_of_vd
+    F[_jit.F_NDOB] = obs == "ndob"
+    F[_jit.F_LIMIT] = limit is not None
+    F[_jit.F_E_GIVEN] = not same_space
+    F.flags.writeable = False
     sq, sv = (nq,), (n,)
     sub, add, mul, copyto = np.subtract, np.add, np.multiply, np.copyto
     minimum, maximum, not_equal = np.minimum, np.maximum, np.not_equal
@@ -790,6 +802,10 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
             )
         Ldt[:] = L * dt
         law_pd = law == "pd"
+        P[_jit.P_KP], P[_jit.P_KD], P[_jit.P_L], P[_jit.P_LDT] = kp, kd, L, Ldt
+        P[_jit.P_KPO], P[_jit.P_KDO] = (kp_o, kd_o) if law_pd else (0.0, 0.0)
+        if limit is not None:
+            P[_jit.P_LIMIT] = limit
         # coefficients of each row, per output: tau, dhat, z⁺ (as per-joint vectors)
         one = np.ones(n)
         tau_c = {_R_M: one, _R_C: one, _R_G: one}
@@ -952,6 +968,35 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
         copyto(r_z, z_next)
         return tau_ro
 
+    r_u, r_raw = rows[_jit._T_U], rows[_jit._T_RAW]  # the compiled step's scratch rows
+
+    def step_jit(q, v, q_d, v_d, a_d, dt, strict=True, _checked=False):
+        # `step` with the arithmetic after Pinocchio one compiled call (`dobc._jit`);
+        # anything it does not take or judge finite goes to `step`, which names it
+        if dt != cell[0]:
+            coefficients(check.positive_scalar(dt, "dt"))
+        try:
+            crba(model, data, q)
+            coriolis(model, data, q, v)
+            gravity(model, data, q)
+            if not same_space:
+                copyto(r_e, difference(model, q, q_d))
+            status = jit(q, v, q_d, v_d, a_d, M, C, G, R, P, F)
+        except _BAD_INPUT:  # (a list, integers, a 2-D array: no compiled signature)
+            status = _jit.BAD_SHAPE
+        if status == _jit.BAD_SHAPE and strict and not _checked:
+            # numbers of another kind (lists, integers) as float64 arrays, then the same
+            # compiled arithmetic; a DOBCError naming the argument if they are not numbers
+            q, v, q_d, v_d, a_d = _checked_step_input(ctrl, q, v, q_d, v_d, a_d)
+            return step_jit(q, v, q_d, v_d, a_d, dt, strict, True)
+        if status:
+            r_u[:] = 0.0  # the numpy step's check weighs every row: no stale scratch
+            r_raw[:] = 0.0
+            return step(q, v, q_d, v_d, a_d, dt, strict, _checked)
+        if limit is not None:
+            not_equal(tau, r_raw, out=saturated)
+        return tau_ro
+
     def applied(tau_applied: np.ndarray) -> None:
         if cell[2]:  # NDOB: z⁺ += dt L (τ_applied − τ)
             sub(tau_applied, tau, delta)
@@ -962,11 +1007,13 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
         cell[0] = None
         R[:] = 0.0
 
-    for f in (step, step_blocks):
+    for f in (step, step_blocks, step_jit):
         f.__doc__ = Controller.step.__doc__
     k = _Kernel()
     common = blocks and same_space and limit is None
-    k.step, k.applied, k.rearm, k.fast = (step_blocks if common else step), applied, rearm, True
+    k.step = step_jit if jit is not None else step_blocks if common else step
+    k.applied, k.rearm, k.fast = applied, rearm, True
+    k.backend = "numba" if jit is not None else "numpy"
     k.z = r_z if has_obs else np.zeros(0)
     k.tau, k.dhat, k.E = tau, dhat, E_out
     k.record = R[_R_G : _R_CV + 1].reshape(-1)
@@ -1014,6 +1061,7 @@ def _generic_kernel(ctrl: Controller) -> _Kernel:
     k = _Kernel()
     step.__doc__ = Controller.step.__doc__
     k.step, k.applied, k.rearm, k.fast = step, applied, (lambda: None), False
+    k.backend = "python"
     k.z, k.tau, k.dhat, k.E = z, tau, dhat, E
     k.record = OUT.reshape(-1)
     k.saturated = saturated

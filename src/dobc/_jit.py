@@ -1,0 +1,190 @@
+"""The compiled arithmetic of the controllers' preallocated step (numba, optional).
+
+With numba installed (``pip install "dobc[fast]"``), `Controller.step` of the laws and
+observers of `dobc.controllers` calls Pinocchio for M_n, C_n, G_n and then one compiled
+function, `step_kernel`, for everything after: E, Ė, the four matrix-vector products,
+τ, d̂, the next observer state, saturation and a finiteness verdict. Without numba (or
+with the environment variable ``DOBC_JIT=0``) the same step runs as a handful of numpy
+calls (`dobc.controllers._fast_kernel`): the same equations, each numpy call costing
+about as much as a whole compiled pass, which is what `dobc bench` shows side by side.
+
+The kernel is compiled for one signature (float64 vectors of any layout, read-only or
+not; M_n, C_n as Pinocchio's column-major views), so it never compiles again at run
+time: anything else (a list, integers, a 2-D array) makes the dispatcher raise
+TypeError at once, and the caller takes the numpy path, which checks and names the bad
+argument. The compiled code is cached on disk beside this file (numba's ``cache``).
+
+Its equations, per joint i (row vectors of the table ``T``, coefficients ``P``), are
+those of `dobc.controllers._fast_kernel`:
+
+    law "pd":  τ = M_n q̈_d + C_n q̇_d + G_n + K_p E + K_d Ė + d̂
+    law "ct":  τ = M_n u + C_n q̇ + G_n + d̂,  u = q̈_d + K_p E + K_d Ė
+    d̂  = z − L M_n q̇
+    z⁺ = z + dt L (M_n q̈_d + C_n q̇_d + K_p,o E + K_d,o Ė + C_nᵀ q̇)   ("pd"; "ct": M_n u,
+         C_n q̇, no K terms), C_nᵀ q̇_d for the paper's undecoupled observer
+    τ saturated to ±limit; the NDOB then adds dt L (τ_sat − τ) to z⁺.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import numpy as np
+
+#: The environment variable that turns the compiled step off (``0``) or on (anything
+#: else, the default) when numba is installed.
+ENV = "DOBC_JIT"
+
+#: ``step_kernel``'s verdicts.
+OK, NOT_FINITE, BAD_SHAPE = 0, 1, 2
+
+#: Rows of the coefficient array ``P``: per-joint K_p, K_d, L, L·dt, the observer's
+#: K_p,o, K_d,o, the torque limit (inf without one).
+P_KP, P_KD, P_L, P_LDT, P_KPO, P_KDO, P_LIMIT, P_ROWS = range(8)
+#: Entries of the flag array ``F``.
+F_CT, F_OBS, F_CT_OF_VD, F_NDOB, F_LIMIT, F_E_GIVEN, F_SIZE = range(7)
+
+# the table rows it reads and writes (those of dobc.controllers: _R_E, _R_ED, _R_MV as
+# scratch for u, _R_Z, _R_F for τ before saturation, _R_G; the outputs z⁺, τ, d̂, E)
+_T_E, _T_ED, _T_U, _T_Z, _T_RAW, _T_G = 2, 3, 4, 6, 7, 8
+_T_ZN, _T_TAU, _T_DHAT, _T_EO = 10, 11, 12, 13
+
+
+def step_kernel(q, v, q_d, v_d, a_d, M, C, G, T, P, F):  # pragma: no cover - compiled
+    """One step's arithmetic after Pinocchio (see the module's docstring).
+
+    Returns `OK` (outputs written, z committed), `NOT_FINITE` (an input or output is
+    not finite, or a sum overflowed; z untouched) or `BAD_SHAPE` (a vector of the wrong
+    size; nothing written).
+    """
+    n = v.shape[0]
+    nq = q.shape[0]
+    if (
+        q_d.shape[0] != nq or v_d.shape[0] != n or a_d.shape[0] != n
+        or M.shape[0] != n or M.shape[1] != n or C.shape[0] != n or C.shape[1] != n
+        or G.shape[0] != n or T.shape[1] != n or P.shape[1] != n
+    ):  # fmt: skip
+        return BAD_SHAPE
+    law_ct = F[F_CT] != 0
+    has_obs = F[F_OBS] != 0
+    ct_of_vd = F[F_CT_OF_VD] != 0
+    ndob = F[F_NDOB] != 0
+    has_limit = F[F_LIMIT] != 0
+    e_given = F[F_E_GIVEN] != 0
+    kp, kd, L, Ldt = P[P_KP], P[P_KD], P[P_L], P[P_LDT]
+    kpo, kdo, lim = P[P_KPO], P[P_KDO], P[P_LIMIT]
+    E, Ed, u, z, raw, Gr = T[_T_E], T[_T_ED], T[_T_U], T[_T_Z], T[_T_RAW], T[_T_G]
+    zn, tau, dh, Eo = T[_T_ZN], T[_T_TAU], T[_T_DHAT], T[_T_EO]
+    # every input enters this sum, so it is finite only if they all are
+    acc = 0.0
+    for i in range(nq):
+        acc += q[i] + q_d[i]
+    for i in range(n):
+        if not e_given:
+            E[i] = q_d[i] - q[i]
+        Ed[i] = v_d[i] - v[i]
+        acc += v[i] + v_d[i] + a_d[i] + E[i]
+    x = v_d if ct_of_vd else v
+    if law_ct:
+        for i in range(n):
+            u[i] = a_d[i] + kp[i] * E[i] + kd[i] * Ed[i]
+    for i in range(n):
+        mw = 0.0  # M_n q̈_d ("pd") or M_n u ("ct")
+        cc = 0.0  # C_n q̇_d ("pd") or C_n q̇ ("ct")
+        mv = 0.0
+        ct = 0.0
+        for j in range(n):
+            mij = M[i, j]
+            cij = C[i, j]
+            if law_ct:
+                mw += mij * u[j]
+                cc += cij * v[j]
+            else:
+                mw += mij * a_d[j]
+                cc += cij * v_d[j]
+            mv += mij * v[j]
+            ct += C[j, i] * x[j]
+        t = mw + cc + G[i]
+        zo = 0.0
+        if not law_ct:
+            t += kp[i] * E[i] + kd[i] * Ed[i]
+            zo = kpo[i] * E[i] + kdo[i] * Ed[i]
+        if has_obs:
+            d = z[i] - L[i] * mv
+            t += d
+            zi = z[i] + Ldt[i] * (mw + cc + zo + ct)
+        else:
+            d = 0.0
+            zi = 0.0
+        raw[i] = t
+        if has_limit:
+            s = min(max(t, -lim[i]), lim[i])
+            if ndob and has_obs:
+                zi += Ldt[i] * (s - t)
+            t = s
+        tau[i] = t
+        dh[i] = d
+        zn[i] = zi
+        Eo[i] = E[i]
+        Gr[i] = G[i]
+        acc += raw[i] + zi + mv + ct
+    if not math.isfinite(acc):
+        return NOT_FINITE
+    for i in range(n):
+        z[i] = zn[i]
+    return OK
+
+
+_compiled: list = []  # [the dispatcher] once built, [None] if numba is missing
+_off = [0]  # `disabled` nesting depth
+
+
+def enabled() -> bool:
+    """Whether the compiled step is wanted (``DOBC_JIT`` not ``0``) and numba imports."""
+    return kernel() is not None
+
+
+def kernel() -> Callable[..., int] | None:
+    """`step_kernel` compiled (loaded from numba's cache after the first time), or None.
+
+    Read ``DOBC_JIT`` at every call: a controller built after it changes follows it.
+    """
+    if _off[0] or os.environ.get(ENV, "1").strip() == "0":
+        return None
+    if not _compiled:
+        _compiled.append(_compile())
+    return _compiled[0]
+
+
+@contextmanager
+def disabled() -> Iterator[None]:
+    """Controllers built inside take the numpy step (`dobc bench` times both)."""
+    _off[0] += 1
+    try:
+        yield
+    finally:
+        _off[0] -= 1
+
+
+def _compile() -> Callable[..., int] | None:
+    try:
+        import numba
+        from numba import types
+    except ImportError:
+        return None
+    vec = types.Array(types.float64, 1, "A", readonly=True)
+    mat = types.Array(types.float64, 2, "A", readonly=True)
+    table = types.Array(types.float64, 2, "C")
+    flags = types.Array(types.int64, 1, "C", readonly=True)
+    sig = types.int64(vec, vec, vec, vec, vec, mat, mat, vec, table, mat, flags)
+    return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(step_kernel)
+
+
+def coefficients_array(n: int) -> np.ndarray:
+    """A zeroed ``P`` for ``n`` joints (the limit row at inf)."""
+    P = np.zeros((P_ROWS, n))
+    P[P_LIMIT] = np.inf
+    return P
