@@ -147,7 +147,7 @@ def test_the_compiled_step_takes_any_float64_vector_and_equals_numpy(panda, limi
         verdicts.append(compiled(*args))
         return verdicts[-1]
 
-    monkeypatch.setattr(_jit, "_compiled", [spy])
+    monkeypatch.setitem(_jit._cache, "step", spy)
     jitted = _controllers(panda, limit)
     monkeypatch.setenv(_jit.ENV, "0")
     plain = _controllers(panda, limit)
@@ -493,3 +493,56 @@ def test_reset_rereads_the_gains_and_keeps_the_step(two_link, backend):
     ctrl.reset(q, v)
     assert ctrl.step is not step
     assert np.abs(ctrl.step(q, v, q_d, v_d, a_d, 1e-3)).max() <= 1.0
+
+
+# ------------------------------------------------------------------ plant stages
+def _frictions(robot):
+    n = robot.nv
+    c1, c2 = np.linspace(0.5, 2.0, n), np.linspace(0.1, 0.4, n)
+    return {
+        "coulomb-viscous": dobc.friction.CoulombViscous(c1, c2),
+        "karnopp-net": dobc.friction.KarnoppRevised(c1, c2, band=0.05),
+        "karnopp-applied": dobc.friction.KarnoppRevised(
+            c1, c2, band=0.05, static_level=1.5 * c1, stick_torque="applied"
+        ),
+    }
+
+
+@pytest.mark.parametrize("robot_name", ["two_link", "panda"])
+def test_stage_acceleration_is_the_plants_acceleration(robot_name, backend, request):
+    """`Plant.stage_acceleration` (compiled friction with numba) gives `acceleration`'s a
+    to 1e-12 of its size: sliding, inside the stick band and at rest, with and without
+    an external torque (a step that switches on within the checked times)."""
+    robot = request.getfixturevalue(robot_name)
+    n, rng = robot.nv, np.random.default_rng(7)
+    external = [None, dobc.StepTorque(np.linspace(-1.0, 1.0, n), time=0.5)]
+    for name, friction in _frictions(robot).items():
+        for w in external:
+            plant = dobc.Plant(robot, friction=friction, external_torque=w)
+            accel = plant.stage_acceleration()
+            assert (accel == plant.acceleration) == (backend == "numpy"), name
+            for t in (0.0, 1.0):
+                for v_scale in (1.0, 0.01, 0.0):  # sliding, in the band, at rest
+                    q = robot.random_configuration(rng)
+                    v = v_scale * rng.normal(size=n)
+                    tau = 5.0 * rng.normal(size=n)
+                    expected = plant.acceleration(t, q, v, tau)
+                    np.testing.assert_allclose(
+                        accel(t, q, v, tau), expected, rtol=0,
+                        atol=1e-12 * max(1.0, np.abs(expected).max()),
+                    )  # fmt: skip
+
+
+def test_stage_acceleration_refers_what_it_cannot_take_to_acceleration(two_link, backend):
+    bad = dobc.Plant(
+        two_link, friction=_frictions(two_link)["karnopp-net"], external_torque=lambda t: [1.0]
+    )
+    accel = bad.stage_acceleration()
+    q, v, tau = np.zeros(2), np.ones(2), np.ones(2)
+    message = r"^external_torque\(t\) must have size 2, got shape \(1,\)"
+    for a in (bad.acceleration, accel):  # the error `acceleration` itself raises
+        with pytest.raises(dobc.DimensionError, match=message):
+            a(0.0, q, v, tau)
+    plant = dobc.Plant(two_link, friction=_frictions(two_link)["karnopp-net"])
+    a = plant.stage_acceleration()(0.0, q, np.array([np.nan, 0.0]), tau)
+    assert np.isnan(a).any()  # a non-finite state stays non-finite

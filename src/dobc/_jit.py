@@ -138,7 +138,49 @@ def step_kernel(q, v, q_d, v_d, a_d, M, C, G, T, P, F):  # pragma: no cover - co
     return OK
 
 
-_compiled: list = []  # [the dispatcher] once built, [None] if numba is missing
+#: ``friction_kernel``'s kinds.
+FRICTION_SLIDING, FRICTION_APPLIED, FRICTION_NET = 0, 1, 2
+
+
+def friction_kernel(v, tau, nle, w_ext, P, band, kind, out):  # pragma: no cover - compiled
+    """``out`` = τ − w, w = w_ext + friction, for `dobc.plant.Plant`'s RK4 stages.
+
+    ``kind``: `FRICTION_SLIDING` (`dobc.friction.CoulombViscous`), `FRICTION_APPLIED` or
+    `FRICTION_NET` (`dobc.friction.KarnoppRevised` with the stick torque T = τ, or
+    T = τ − (C v + G) − w_ext with ``nle`` = C v + G); ``P`` rows: c₁, c₂, K. Returns
+    `OK`, or `BAD_SHAPE` (nothing written). The same operations as the numpy code of
+    `dobc.friction` (the exponential from the C library, numpy's may differ by an ulp).
+    """
+    n = v.shape[0]
+    if tau.shape[0] != n or nle.shape[0] != n or w_ext.shape[0] != n or out.shape[0] != n:
+        return BAD_SHAPE
+    if P.shape[1] != n:
+        return BAD_SHAPE
+    c1, c2, K = P[0], P[1], P[2]
+    for i in range(n):
+        vi = v[i]
+        if vi > 0.0:
+            sgn = 1.0
+        elif vi < 0.0:
+            sgn = -1.0
+        elif vi == 0.0:
+            sgn = 0.0
+        else:
+            sgn = vi  # NaN, as numpy's sign
+        d = c1[i] * sgn + c2[i] * vi  # paper (50)
+        if kind != FRICTION_SLIDING:
+            T = tau[i] if kind == FRICTION_APPLIED else tau[i] - nle[i] - w_ext[i]
+            if T > K[i]:  # clip(T, −K, K), NaN kept: paper (54)
+                T = K[i]
+            elif T < -K[i]:
+                T = -K[i]
+            r = vi / band
+            d = d + (T - d) * math.exp(-(r * r))  # paper (53)
+        out[i] = tau[i] - (w_ext[i] + d)
+    return OK
+
+
+_cache: dict[str, Callable[..., int] | None] = {}  # compiled kernels (None: no numba)
 _off = [0]  # `disabled` nesting depth
 
 
@@ -152,11 +194,20 @@ def kernel() -> Callable[..., int] | None:
 
     Read ``DOBC_JIT`` at every call: a controller built after it changes follows it.
     """
+    return _get("step")
+
+
+def friction() -> Callable[..., int] | None:
+    """`friction_kernel` compiled, or None (as `kernel`)."""
+    return _get("friction")
+
+
+def _get(name: str) -> Callable[..., int] | None:
     if _off[0] or os.environ.get(ENV, "1").strip() == "0":
         return None
-    if not _compiled:
-        _compiled.append(_compile())
-    return _compiled[0]
+    if name not in _cache:
+        _cache[name] = _compile(name)
+    return _cache[name]
 
 
 @contextmanager
@@ -169,7 +220,7 @@ def disabled() -> Iterator[None]:
         _off[0] -= 1
 
 
-def _compile() -> Callable[..., int] | None:
+def _compile(name: str) -> Callable[..., int] | None:
     try:
         import numba
         from numba import types
@@ -177,10 +228,16 @@ def _compile() -> Callable[..., int] | None:
         return None
     vec = types.Array(types.float64, 1, "A", readonly=True)
     mat = types.Array(types.float64, 2, "A", readonly=True)
-    table = types.Array(types.float64, 2, "C")
-    flags = types.Array(types.int64, 1, "C", readonly=True)
-    sig = types.int64(vec, vec, vec, vec, vec, mat, mat, vec, table, mat, flags)
-    return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(step_kernel)
+    if name == "step":
+        table = types.Array(types.float64, 2, "C")
+        flags = types.Array(types.int64, 1, "C", readonly=True)
+        sig = types.int64(vec, vec, vec, vec, vec, mat, mat, vec, table, mat, flags)
+        fn = step_kernel
+    else:
+        out = types.Array(types.float64, 1, "C")
+        sig = types.int64(vec, vec, vec, vec, mat, types.float64, types.int64, out)
+        fn = friction_kernel
+    return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(fn)
 
 
 def coefficients_array(n: int) -> np.ndarray:

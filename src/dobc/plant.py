@@ -14,9 +14,10 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
+from . import _jit
 from . import _validation as check
 from .errors import InvalidParameterError
-from .friction import Friction
+from .friction import CoulombViscous, Friction, KarnoppRevised
 from .robot import RobotModel
 
 __all__ = ["ExternalTorque", "Plant", "StepTorque"]
@@ -140,7 +141,10 @@ class Plant:
         """The external torque at t [N·m] (part of w)."""
         if self.external_torque is None:
             return self._zero
-        return np.asarray(self.external_torque(t), dtype=float)
+        w = self.external_torque(t)
+        if type(w) is not np.ndarray or w.dtype != np.float64 or w.shape != self._zero.shape:
+            w = check.vector(w, self.nv, "external_torque(t)")  # numbers of another kind
+        return w
 
     def disturbance(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """w(q, v, t): friction plus external torque [N·m] at the applied torque ``tau``."""
@@ -160,6 +164,46 @@ class Plant:
         """a = M⁻¹(τ − C v − G − w) [rad/s²] of the true plant (ABA)."""
         w = self.disturbance(t, q, v, tau)
         return pin.aba(self.model, self.data, q, v, tau - w)
+
+    def stage_acceleration(
+        self,
+    ) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """`acceleration` as a function for an integrator's stages: the same a(t, q, v, τ),
+        on its own Pinocchio ``Data``, with the friction arithmetic one compiled call
+        (`dobc._jit`) when numba is installed and the friction is this package's
+        (`CoulombViscous`, `KarnoppRevised`). Anything it cannot take (an external torque
+        of the wrong kind or size) goes to `acceleration`, which says what is wrong.
+        """
+        f = self.friction
+        kern = _jit.friction() if f is not None else None
+        if kern is None or type(f) not in (CoulombViscous, KarnoppRevised):
+            return self.acceleration
+        if isinstance(f, KarnoppRevised):
+            net = f.stick_torque == "net"
+            kind = _jit.FRICTION_NET if net else _jit.FRICTION_APPLIED
+            band, K = f.band, f.static_level
+        else:
+            kind, band, K = _jit.FRICTION_SLIDING, 1.0, np.zeros(self.nv)
+        P = np.array([f.coulomb, f.viscous, K], dtype=float)  # type: ignore[union-attr]
+        model, data = self.model, self.model.createData()
+        external, slow, zero = self.external, self.acceleration, self._zero
+        nle, aba = pin.nonLinearEffects, pin.aba
+        net = kind == _jit.FRICTION_NET
+        out = np.zeros(self.nv)
+
+        def accel(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            try:
+                w_ext = external(t)
+                h = nle(model, data, q, v) if net else zero
+                status = kern(v, tau, h, w_ext, P, band, kind, out)
+            except (TypeError, ValueError, RuntimeError):
+                status = _jit.BAD_SHAPE
+            if status:
+                return slow(t, q, v, tau)
+            return aba(model, data, q, v, out)
+
+        accel.__doc__ = Plant.acceleration.__doc__
+        return accel
 
     def energy(self, q: np.ndarray, v: np.ndarray) -> float:
         """Kinetic plus potential energy of the true plant [J]."""

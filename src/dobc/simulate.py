@@ -447,7 +447,7 @@ class Simulator:
         model, pdata = plant.model, plant.model.createData()
         aba = pin.aba
         rigid = plant.is_rigid_body
-        accel = plant.acceleration
+        accel = plant.stage_acceleration()
         nominal_model = ctrl.robot.model
         ndata = nominal_model.createData()
         rnea = pin.rnea
