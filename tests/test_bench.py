@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from dobc import bench
+from dobc import _jit, bench
 
 ROBOT_KEYS = {
     "robot",
@@ -52,6 +52,20 @@ def test_bench_on_two_link_gives_the_schema_and_a_table():
     assert "| two_link | 2 |" in table
     for name, obs in bench.CONTROLLERS:
         assert f"{name}+{obs}" in table  # says which observer each controller uses
+    if _jit.kernel() is not None:  # the compiled steps, and the numpy ones beside them
+        assert res.backend == "numba" and "numba arithmetic" in table
+        assert list(res.numpy_controller_step_us) == CONTROLLER_KEYS
+        assert all(_positive(t) for t in res.numpy_controller_step_us.values())
+        assert "| two_link | 2 |" in table.split("numpy calls instead")[1]
+    else:
+        assert res.backend == "numpy" and not res.numpy_controller_step_us
+
+
+def test_bench_without_numba_times_the_numpy_step(monkeypatch):
+    monkeypatch.setenv(_jit.ENV, "0")
+    (res,) = bench.bench(["two_link"], quick=True)
+    assert res.backend == "numpy" and not res.numpy_controller_step_us
+    assert "numpy arithmetic" in bench.markdown([res])
 
 
 def test_cli_writes_the_json(tmp_path):

@@ -341,7 +341,9 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
         + ", ".join(f"{c} with observer {o}" for c, o in CONTROLLERS)
         + "), (c) one sampled-simulation step (controller, RK4 plant, record) on a rigid"
         " plant without friction and (d) its floor, (a) plus its aba calls; prints the"
-        " ratios b/a and c/d and the real-time factor of a 1 kHz simulation.",
+        " ratios b/a and c/d and the real-time factor of a 1 kHz simulation. With numba"
+        " (the fast extra) the steps' arithmetic is compiled, and (b) is also timed on the"
+        " numpy backend in the same run; DOBC_JIT=0 turns the compiled arithmetic off.",
     )
     bnc.add_argument(
         "--robots",

@@ -263,7 +263,9 @@ class Controller(ABC):
         controller's own Pinocchio ``Data`` (read through views taken once), writes
         E, Ė and the four products M_n q̈_d, C_n q̇_d, M_n q̇, C_nᵀ q̇ into a
         preallocated table, and forms τ, d̂ and the next observer state as one
-        matrix-vector product with coefficients fixed by the gains and ``dt``.
+        matrix-vector product with coefficients fixed by the gains and ``dt``; with numba
+        installed (the ``fast`` extra; ``DOBC_JIT=0`` turns it off) all of that
+        arithmetic after Pinocchio is one compiled call (`dobc._jit`) on the same table.
         Input is checked as at any API edge — a wrong size, a non-number or a
         non-finite value raises a `DOBCError` naming the argument — but at the cost of
         the shape tests numpy would not make itself (q_d; for computed torque also q̇_d,
@@ -734,6 +736,10 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
     per-joint diagonals; above, K_p E + K_d Ė is one small product and B's blocks are
     scalars (per-joint L then costs two more operations). The check row sums every
     input row, so one finiteness test of the outputs covers every input.
+
+    With numba, ``step_jit`` replaces all of that after the Pinocchio calls with one
+    compiled call (`dobc._jit.step_kernel`, coefficients in ``P``) writing the same
+    table rows; what it cannot take or judges not finite goes to ``step``.
     """
     model = ctrl.robot.model
     data = model.createData()
