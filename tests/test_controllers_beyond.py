@@ -538,6 +538,56 @@ def test_coarse_sampling_warns(two_link):
     assert zeta_eff < 0.05 / 2 + 0.005
 
 
+def test_heavier_plant_warning_is_the_one_joint_routh_limit():
+    """(f): one joint (the paper's arm, elbow locked, held where gravity has no
+    stiffness), ζ = 0.05, β = 5ω: r_max = 1.53, and in continuous time the error decays
+    on a plant 0.95 r_max times heavier and grows on one 1.05 r_max times heavier."""
+    base = dobc.RobotModel.from_urdf(dobc.two_link.urdf_path("nominal"))
+    arm = dobc.RobotModel.from_urdf(
+        dobc.two_link.urdf_path("nominal"), locked_joints=[base.joint_names[1]]
+    )
+    q0 = np.zeros(1)  # the link horizontal: ∂G/∂q = 0
+    assert abs(arm.gravity(q0 + 1e-6)[0] - arm.gravity(q0 - 1e-6)[0]) < 1e-8
+    m, w, zeta = arm.mass_matrix(q0)[0, 0], 20.0, 0.05
+    ctrl = DampedDOBController(arm, w * w * m, 2 * zeta * w * m, 5 * w)
+    (msg,) = stability_warnings(ctrl, q=q0)
+    assert "at most r_max = 1.53 times heavier" in msg and "ζ = 0.05" in msg
+    held = dobc.trajectories.Reference(q0, np.zeros(1), np.zeros(1))
+    growth = {}
+    for f in (0.95, 1.05):
+        plant = dobc.Plant(arm.perturbed(mass_scale=f * 1.53))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DOBCStabilityWarning)
+            r = dobc.simulate(plant, ctrl, lambda t: held, 6.0, mode="continuous",
+                              q0=q0 + 0.01, v0=np.zeros(1))  # fmt: skip
+        E = np.abs(r.E[:, 0])
+        growth[f] = E[-len(E) // 6 :].max() / E[: len(E) // 6].max()
+    assert growth[0.95] < 0.8 and growth[1.05] > 1.5, growth
+
+
+def test_heavier_plant_warning_on_the_paper_arm(two_link, two_link_true):
+    """(f) on the coupled arm: ζ = 0.05 (warned) diverges on the paper's true plant, whose
+    inertia is up to 3.8× the model's; ζ = 0.25 and the default gains are not warned."""
+    dt = 1e-3
+    q = dobc.two_link.paper_reference()(0.0).q
+    g = default_gains(two_link, dt)
+    w = np.sqrt(g["kp"][0] / two_link.mass_matrix(two_link.reference_configuration)[0, 0])
+    for zeta, warned in ((0.05, True), (0.25, False), (1.0, False)):
+        kp, kd = joint_space_gains(two_link, w, zeta)
+        ctrl = DampedDOBController(two_link, kp, kd, g["observer_bandwidth"])
+        found = [m for m in stability_warnings(ctrl, dt, q=q) if "times heavier" in m]
+        assert bool(found) == warned, (zeta, found)
+    assert not any("times heavier" in m for m in stability_warnings(
+        DampedDOBController(two_link, **g), dt, q=q))  # fmt: skip
+    kp, kd = joint_space_gains(two_link, w, 0.05)
+    ctrl = DampedDOBController(two_link, kp, kd, g["observer_bandwidth"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DOBCStabilityWarning)
+        r = dobc.simulate(dobc.Plant(two_link_true), ctrl, dobc.two_link.paper_reference(),
+                          2.0, mode="continuous")  # fmt: skip
+    assert r.diverged, r.reason
+
+
 def test_check_gains_emits_stability_warnings(two_link):
     ctrl = PaperDOBController(two_link, 9000.0, 1000.0)
     with pytest.warns(DOBCStabilityWarning, match=r"PaperDOBController: the law has no damping"):

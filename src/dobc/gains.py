@@ -59,6 +59,8 @@ __all__ = [
 OBSERVER_POLE_LIMIT = 1.0  # L·dt: the Euler pole 1 − L·dt reaches 0
 VELOCITY_POLE_LIMIT = 1.0  # λ_max(M_n⁻¹K_d)·dt: the velocity-loop pole reaches 0
 SAMPLING_LIMIT = 0.5  # ω·dt: coarser than the usual ω·dt ≈ 0.1–0.5 for a ZOH loop
+#: r_max: the loop with its observer must tolerate a true inertia at least twice the model's
+HEAVIER_PLANT_LIMIT = 2.0
 
 #: Choices of `default_gains` (see there).
 DEFAULT_NATURAL_FREQUENCY = 20.0  # [rad/s]
@@ -281,6 +283,17 @@ def stability_warnings(
     (e) **Damped law, inconsistent paper observer.** A `PaperObserver` inside
         `DampedDOBController` whose K_p, K_d differ from the law's, or not decoupled:
         d̂ then learns (K_d,obs − K_d) Ė and (K_p,obs − K_p) E, or carries β C_nᵀ Ė.
+    (f) **Fragile to a heavier plant.** With an observer of bandwidth β, a mode (ω, ζ)
+        on a plant r = m/m_n times heavier than the model has the characteristic
+        polynomial m s³ + (K_d + β m_n) s² + (K_p + β K_d) s + β K_p (1 DOF, continuous
+        time), stable by Routh–Hurwitz iff r < r_max = 1 + 2ζ(ω² + 2βζω + β²)/(βω) —
+        least, (1 + 2ζ)², at β = ω. Warned when r_max < `HEAVIER_PLANT_LIMIT` on some
+        mode (β taken where it is least within the observer's per-joint range): a
+        payload or an inertia underestimated twofold then diverges. Simulated on one
+        joint: decaying at 0.95 r_max, growing at 1.05 r_max (ζ = 0.05, β = 5ω,
+        r_max = 1.53); the paper's two-link true plant (inertia up to 3.8× the model's)
+        diverges at ζ = 0.05 (r_max = 1.53) and not at ζ = 0.25 (3.8). For a coupled arm
+        the bound is a guide: the inertia error differs along each direction.
     """
     dt = None if control_period is None else check.positive_scalar(control_period, "control_period")
     robot = controller.robot
@@ -350,6 +363,30 @@ def stability_warnings(
                 f" K_d = {controller.kd}): d̂ learns the difference times E and Ė (the"
                 " damping is cancelled below the observer bandwidth) and, undecoupled,"
                 " β C_nᵀ Ė; build it with kp, kd of the law and decouple=True"
+            )
+
+    # (f)
+    if law_modes is not None and controller.observer is not None and not undamped:
+        w, zeta, _ = law_modes
+        L = controller.observer.gain
+        beta = np.clip(w, float(np.min(L)), float(np.max(L)))  # where r_max is least
+        usable = (w > 0) & (beta > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_max = np.where(
+                usable, 1.0 + 2.0 * zeta * (w**2 + 2.0 * beta * zeta * w + beta**2) / (beta * w),
+                np.inf,
+            )  # fmt: skip
+        j = int(np.argmin(r_max))
+        if r_max[j] < HEAVIER_PLANT_LIMIT:
+            out.append(
+                f"{name}: fragile to a heavier plant: with its observer the loop tolerates"
+                " a plant at most"
+                f" r_max = {r_max[j]:.3g} times heavier than the model (the mode of"
+                f" ω = {w[j]:.3g} rad/s, ζ = {zeta[j]:.3g}, observer β = {beta[j]:.3g} rad/s:"
+                " Routh–Hurwitz on m s³ + (K_d + β m_n) s² + (K_p + β K_d) s + β K_p gives"
+                " r = m/m_n < 1 + 2ζ(ω² + 2βζω + β²)/(βω)); a payload or an inertia"
+                " underestimated more than that diverges; raise the damping (ζ towards 1) or"
+                " move β away from ω"
             )
 
     if dt is None:
