@@ -83,6 +83,9 @@ def keep(*paths: Path) -> None:
             shutil.copy(p, Path(out) / p.name)
 
 
+CHROMIUM_TIMEOUT = 40  # [s] one screenshot; a normal one takes 1–10 s here
+
+
 def screenshot(chromium: str, page: Path, *, budget_ms: int = 6000) -> np.ndarray:
     """Chromium's screenshot of ``page`` after ``budget_ms`` of virtual time, as RGB."""
     png = page.with_suffix(f".{budget_ms}ms.png")
@@ -111,20 +114,23 @@ def screenshot(chromium: str, page: Path, *, budget_ms: int = 6000) -> np.ndarra
             page.resolve().as_uri(),
         ]
         tail = ""
-        # headless Chromium's virtual-time budget now and then never ends on a large page
-        # (seen once in a few dozen runs, on a loaded machine): such a run is killed with
-        # its whole process group and tried again; three hangs in a row fail the test
+        # headless Chromium's virtual-time budget now and then never ends (seen on both
+        # pages, about once in twenty screenshots): a run still going after
+        # `CHROMIUM_TIMEOUT` (4× the Panda page's ~10 s) is killed with its whole process
+        # group and tried again; three hangs in a row fail the test
         for _attempt in range(3):
             proc = subprocess.Popen(
                 cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                 stdin=subprocess.DEVNULL, start_new_session=True,
             )  # fmt: skip
             try:
-                _, err = proc.communicate(timeout=90)
+                _, err = proc.communicate(timeout=CHROMIUM_TIMEOUT)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 _, err = proc.communicate()
-                tail = "timed out after 90 s; " + err.decode(errors="replace")[-1500:]
+                tail = (
+                    f"timed out after {CHROMIUM_TIMEOUT} s; " + err.decode(errors="replace")[-1500:]
+                )
                 continue
             tail = err.decode(errors="replace")[-2000:]
             break

@@ -62,6 +62,23 @@ def placements(robot: dobc.RobotModel, q: np.ndarray) -> list[pin.SE3]:
     return [pin.SE3(M) for M in gdata.oMg]
 
 
+def surface_points(robot: dobc.RobotModel, q: np.ndarray) -> list[np.ndarray]:
+    """Where the robot's visual shapes reach at q, in the world [m]: every vertex of a
+    mesh; for a primitive, its origin ± its extent along each axis of its frame."""
+    geom, out = viz.visual_model(robot), []
+    for obj, M in zip(geom.geometryObjects, placements(robot, q), strict=True):
+        g = obj.geometry
+        if hasattr(g, "vertices") and g.num_vertices:
+            local = np.array(g.vertices())
+        else:
+            g.computeLocalAABB()
+            lo, hi = np.array(g.aabb_local.min_), np.array(g.aabb_local.max_)
+            local = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                              for z in (lo[2], hi[2])])  # fmt: skip
+        out.extend(local @ M.rotation.T + M.translation)
+    return out
+
+
 def rotation_of(quaternion_xyzw: list[float]) -> np.ndarray:
     x, y, z, w = quaternion_xyzw
     return np.array(
@@ -219,7 +236,7 @@ def test_camera_framing_holds_the_robot_whole_and_large(name, arm, panda):
     robot = arm if name == "two_link" else panda
     run = synthetic_run(robot)
     position, target = viz.camera_framing(robot, run.q)
-    points = np.array([M.translation for q in run.q[::100] for M in placements(robot, q)])
+    points = np.array([p for q in run.q[::100] for p in surface_points(robot, q)])
     # a pinhole camera with meshcat's 75° vertical field of view, in an 800 × 600 window
     forward = (target - position) / np.linalg.norm(target - position)
     assert forward[1] > 0  # from −y: facing the two-link arm's plane of motion (x–z)

@@ -434,7 +434,8 @@ def camera_framing(
     """A camera ``(position, target)`` in the world frame [m] that sees the robot whole.
 
     ``q`` is one configuration (nq,) or several (N, nq); the camera looks at the centre
-    of the robot's geometry over all of them, from the front (−y), a little aside and
+    of the robot's geometry over all of them (each visual shape bounded by its
+    axis-aligned box), from the front (−y), a little aside and
     above, just far enough for meshcat's 75° field of view to hold it in a 4:3 (or
     wider) window.
     """
@@ -444,18 +445,20 @@ def camera_framing(
     geom = visual_model(robot)
     data = robot.model.createData()
     gdata = geom.createData()
+    boxes = _bounding_boxes(geom)
     step = max(1, len(qs) // 50)
-    points = [np.zeros(3)]  # the base, even for a robot without geometry
+    points = [np.zeros((1, 3))]  # the base, even for a robot without geometry
     for qk in qs[::step]:
         pin.forwardKinematics(robot.model, data, qk)
         pin.updateGeometryPlacements(robot.model, data, geom, gdata)
-        points.extend(np.array(M.translation) for M in gdata.oMg)
-        points.extend(np.array(data.oMi[i].translation) for i in range(robot.model.njoints))
-    pts = np.array(points)
+        for M, corners in zip(gdata.oMg, boxes, strict=True):  # each shape's box, placed
+            points.append(corners @ M.rotation.T + M.translation)
+        points.append(np.array([data.oMi[i].translation for i in range(robot.model.njoints)]))
+    pts = np.concatenate(points)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     target = 0.5 * (lo + hi)
-    # meshes reach past their origins: pad every point by a sphere
-    pad = max(0.05, 0.08 * float(np.max(hi - lo)))
+    # the boxes bound the shapes; a margin around them
+    pad = max(0.02, 0.03 * float(np.max(hi - lo)))
     back = _CAMERA_DIRECTION / np.linalg.norm(_CAMERA_DIRECTION)  # target -> camera
     right = np.cross(-back, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right)
@@ -467,6 +470,31 @@ def camera_framing(
     # a point at depth w (towards the camera) is seen at distance D − w
     distance = 1.05 * float(np.max(np.maximum(depth + x / tan_h, depth + y / tan_v)))
     return target + distance * back, target
+
+
+def _bounding_boxes(geom: pin.GeometryModel) -> list[np.ndarray]:
+    """The 8 corners (8, 3) [m] of each visual shape's axis-aligned box in its own frame
+    (meshes and primitives alike); its origin alone for a shape without one."""
+    out = []
+    for obj in geom.geometryObjects:
+        corners = np.zeros((1, 3))
+        try:
+            obj.geometry.computeLocalAABB()
+            box = obj.geometry.aabb_local
+            lo, hi = np.array(box.min_, dtype=float), np.array(box.max_, dtype=float)
+            if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi):
+                corners = np.array(
+                    [
+                        [x, y, z]
+                        for x in (lo[0], hi[0])
+                        for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])
+                    ]
+                )
+        except (AttributeError, RuntimeError, TypeError, ValueError):
+            pass
+        out.append(corners)
+    return out
 
 
 def _camera_script(position: Sequence[float], target: Sequence[float]) -> str:
