@@ -1,4 +1,5 @@
-"""The compiled arithmetic of the controllers' preallocated step (numba, optional).
+"""The compiled arithmetic of the hot paths (numba, optional): the controllers'
+preallocated step and the friction of the plant's RK4 stages.
 
 With numba installed (``pip install "dobc[fast]"``), `Controller.step` of the laws and
 observers of `dobc.controllers` calls Pinocchio for M_n, C_n, G_n and then one compiled
@@ -8,7 +9,11 @@ with the environment variable ``DOBC_JIT=0``) the same step runs as a handful of
 calls (`dobc.controllers._fast_kernel`): the same equations, each numpy call costing
 about as much as a whole compiled pass, which is what `dobc bench` shows side by side.
 
-The kernel is compiled for one signature (float64 vectors of any layout, read-only or
+`friction_kernel` does the same for `dobc.plant.Plant.stage_acceleration`: the friction
+law (and the stick torque it balances) of each RK4 stage, between Pinocchio's
+``nonLinearEffects`` and ``aba``.
+
+Each kernel is compiled for one signature (float64 vectors of any layout, read-only or
 not; M_n, C_n as Pinocchio's column-major views), so it never compiles again at run
 time: anything else (a list, integers, a 2-D array) makes the dispatcher raise
 TypeError at once, and the caller takes the numpy path, which checks and names the bad
