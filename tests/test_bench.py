@@ -52,6 +52,11 @@ def test_bench_on_two_link_gives_the_schema_and_a_table():
     assert "| two_link | 2 |" in table
     for name, obs in bench.CONTROLLERS:
         assert f"{name}+{obs}" in table  # says which observer each controller uses
+    for what in ("step", "floor"):  # single-call percentiles, in order
+        lat = res.latency_us[what]
+        assert list(lat) == ["p50", "p99", "p99.9", "max"]
+        assert 0 < lat["p50"] <= lat["p99"] <= lat["p99.9"] <= lat["max"], (what, lat)
+    assert "| two_link | 2 | step |" in table and "| two_link | 2 | floor |" in table
     if _jit.kernel() is not None:  # the compiled steps, and the numpy ones beside them
         assert res.backend == "numba" and "numba arithmetic" in table
         assert list(res.numpy_controller_step_us) == CONTROLLER_KEYS

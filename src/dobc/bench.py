@@ -27,6 +27,7 @@ one sample of the reference.
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 import warnings
@@ -95,6 +96,9 @@ class RobotBench:
     backend: str = "numpy"
     #: with numba: the same steps on the numpy backend, measured in the same run
     numpy_controller_step_us: dict[str, float] = field(default_factory=dict)
+    #: single calls [µs], "p50", "p99", "p99.9", "max", of "step" (`SIM_CONTROLLER`'s)
+    #: and of "floor" (a)
+    latency_us: dict[str, dict[str, float]] = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     @property
@@ -135,6 +139,32 @@ def _step_timer(step: Callable[..., object], args: tuple, calls: int) -> Callabl
     return batch
 
 
+def _latencies(fn: Callable[..., object], args: tuple, calls: int) -> dict[str, float]:
+    """Single-call times of ``fn(*args)`` [µs]: percentiles 50, 99, 99.9 and the
+    largest, the clock's own cost (an empty interval's median) taken off; with the
+    garbage collector off, as a real-time loop runs (the Pinocchio calls' argument
+    tuples would otherwise set off a collection now and then)."""
+    clock = time.perf_counter_ns
+    empty = np.empty(1001, dtype=np.int64)
+    out = np.empty(calls, dtype=np.int64)
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        for i in range(empty.size):
+            t0 = clock()
+            empty[i] = clock() - t0
+        for i in range(calls):
+            t0 = clock()
+            fn(*args)
+            out[i] = clock() - t0
+    finally:
+        if collecting:
+            gc.enable()
+    us = (out - np.median(empty)) / 1e3
+    p50, p99, p999 = np.percentile(us, [50.0, 99.0, 99.9])
+    return {"p50": float(p50), "p99": float(p99), "p99.9": float(p999), "max": float(us.max())}
+
+
 def _medians(batches: dict[str, Callable[[], float]], repeats: int) -> dict[str, float]:
     """Each batch once as warm-up, then ``repeats`` rounds of all of them interleaved."""
     for b in batches.values():
@@ -162,6 +192,7 @@ def bench_robot(
     calls: int = 400,
     sim_calls: int = 100,
     repeats: int = 21,
+    latency_calls: int = 20_000,
     robot: RobotModel | None = None,
 ) -> RobotBench:
     """The figures of one robot (a name or URDF path, as `dobc.scenarios.load_robot`)."""
@@ -216,6 +247,12 @@ def bench_robot(
         batches[key] = _timer(_simulator_steps(sim), sim_calls)
     substeps = sims["sim"].substeps
     med = _medians(batches, repeats)
+    # how steady the step is: single calls of the simulated controller's step, and of
+    # the floor (what the machine itself does to any call: its tail is not the step's)
+    latency = {
+        "floor": _latencies(floor, (), latency_calls),
+        "step": _latencies(controllers[SIM_CONTROLLER[0]].step, args, latency_calls),
+    }
 
     # the real-time factor: whole runs of simulate, as a user calls it
     ctrl = make_controller(*SIM_CONTROLLER, nominal, dt)
@@ -243,6 +280,7 @@ def bench_robot(
         sim_friction_us=med["sim_friction"],
         reference_us=med["reference"],
         backend=backend,
+        latency_us=latency,
         numpy_controller_step_us={
             name: med[f"{name} (numpy)"] for name, _ in CONTROLLERS if backend == "numba"
         },
@@ -274,7 +312,7 @@ def bench(
             make_controller(name, obs, robot, CONTROL_PERIOD)
         exercising_reference(robot)
         robot.perturbed(mass_scale=1.2)
-    kw = {"calls": 20, "sim_calls": 10, "repeats": 3} if quick else {}
+    kw = {"calls": 20, "sim_calls": 10, "repeats": 3, "latency_calls": 200} if quick else {}
     out = []
     for spec, robot in loaded:
         if progress:
@@ -344,6 +382,25 @@ def markdown(results: Sequence[RobotBench]) -> str:
         sep,
         *rows,
     ]
+    steady = [r for r in sorted(results, key=lambda r: r.nv) if r.latency_us]
+    if steady:
+        n, o = SIM_CONTROLLER
+        lines += [
+            "",
+            f"How steady one step of {n}+{o} is: single calls [µs] of the step and, beside"
+            " it, of the floor (a) alone, garbage collector off; the tail they share is the"
+            " machine's (scheduling, interrupts), not the step's:",
+            "",
+            "| robot | nv | what | p50 | p99 | p99.9 | max |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in steady:
+            for what in ("step", "floor"):
+                lat = r.latency_us[what]
+                lines.append(
+                    f"| {r.robot} | {r.nv} | {what} | {lat['p50']:.2f} | {lat['p99']:.2f} |"
+                    f" {lat['p99.9']:.2f} | {lat['max']:.1f} |"
+                )
     numpy_rows = [r for r in sorted(results, key=lambda r: r.nv) if r.numpy_controller_step_us]
     if numpy_rows:
         lines += [
