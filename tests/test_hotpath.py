@@ -187,6 +187,29 @@ def test_the_compiled_step_reads_the_tables_rows_where_the_numpy_step_writes_the
     assert dc._R_G + dc.REC_TAU == _jit._T_TAU  # the record starts at row G
 
 
+@pytest.mark.parametrize("value", ["0", "false", "OFF", " no "])
+def test_dobc_jit_off_values_give_the_numpy_step(two_link, monkeypatch, value):
+    monkeypatch.setenv(_jit.ENV, value)
+    assert compare.make_controller("pd_plus", "ndob", two_link)._kernel.backend == "numpy"
+
+
+def test_a_numba_that_cannot_compile_leaves_the_numpy_step(two_link, monkeypatch):
+    numba = pytest.importorskip("numba")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no LLVM here")
+
+    monkeypatch.setattr(numba, "njit", broken)
+    monkeypatch.setattr(_jit, "_cache", {})
+    with pytest.warns(RuntimeWarning, match=r"could not compile step_kernel \(no LLVM here\)"):
+        ctrl = compare.make_controller("pd_plus", "ndob", two_link)
+    assert ctrl._kernel.backend == "numpy"
+    q, v, q_d, v_d, a_d, _ = _point(two_link, 0)
+    ctrl.reset(q, v)
+    x0 = ctrl.state
+    _close(ctrl.step(q, v, q_d, v_d, a_d, 1e-3), ctrl.torque(q, v, q_d, v_d, a_d, x0))
+
+
 def _read_only(x):
     x = x.copy()
     x.flags.writeable = False

@@ -34,13 +34,14 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import numpy as np
 
-#: The environment variable that turns the compiled step off (``0``) or on (anything
-#: else, the default) when numba is installed.
+#: The environment variable that turns the compiled arithmetic off (`OFF_VALUES`: 0,
+#: false, no, off) or on (anything else, the default) when numba is installed.
 ENV = "DOBC_JIT"
 
 #: ``step_kernel``'s verdicts.
@@ -207,8 +208,12 @@ def friction() -> Callable[..., int] | None:
     return _get("friction")
 
 
+#: Values of ``DOBC_JIT`` that turn the compiled arithmetic off (any case).
+OFF_VALUES = frozenset({"0", "false", "no", "off"})
+
+
 def _get(name: str) -> Callable[..., int] | None:
-    if _off[0] or os.environ.get(ENV, "1").strip() == "0":
+    if _off[0] or os.environ.get(ENV, "1").strip().lower() in OFF_VALUES:
         return None
     if name not in _cache:
         _cache[name] = _compile(name)
@@ -242,7 +247,16 @@ def _compile(name: str) -> Callable[..., int] | None:
         out = types.Array(types.float64, 1, "C")
         sig = types.int64(vec, vec, vec, vec, mat, types.float64, types.int64, out)
         fn = friction_kernel
-    return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(fn)
+    try:
+        return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(fn)
+    except Exception as exc:  # a numba that cannot compile here: the numpy path still can
+        warnings.warn(
+            f"dobc: numba {numba.__version__} could not compile {fn.__name__} ({exc}); the"
+            f" numpy path runs instead (set {ENV}=0 to skip numba)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return None
 
 
 def coefficients_array(n: int) -> np.ndarray:
