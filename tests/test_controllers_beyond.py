@@ -436,6 +436,56 @@ def test_default_gains_track_the_two_link_arm(two_link):
     assert np.abs(err[-100:]).max() < 1e-3
 
 
+def test_default_gains_over_several_configurations(two_link):
+    """q as (N, nq): m_ii their mean, the fastest-mode limits kept at every one of them
+    (no gain warning anywhere along the motion); one configuration repeated is that
+    configuration."""
+    robot, dt = two_link, 1e-3
+    q0 = robot.reference_configuration
+    single = default_gains(robot, dt, q=q0)
+    repeated = default_gains(robot, dt, q=np.array([q0, q0, q0]))
+    for k in single:
+        np.testing.assert_allclose(repeated[k], single[k], rtol=1e-14)
+    ref = dobc.two_link.paper_reference()
+    qs = np.array([ref(t).q for t in np.linspace(0.0, 2.0, 41)])
+    g = default_gains(robot, dt, q=qs)
+    mean_m = np.mean([np.diag(robot.mass_matrix(q)) for q in qs], axis=0)
+    w = np.sqrt(g["kp"] / mean_m)
+    np.testing.assert_allclose(w, w[0])
+    np.testing.assert_allclose(g["kd"], 2 * w * mean_m)
+    ctrl = DampedDOBController(robot, **g)
+    for q in qs:
+        assert stability_warnings(ctrl, dt, q=q) == [], q
+    kp, kd = joint_space_gains(robot, w[0], 1.0, qs)
+    np.testing.assert_allclose(kp, g["kp"])
+    np.testing.assert_allclose(kd, g["kd"])
+    # where the coupling binds (5 ms): bent first, then stretched out (s ≈ 3.9, then 15.9);
+    # the limit must hold at the stretched one too, not only where the samples start
+    qs = np.array([[np.pi / 2, 2.0], [0.0, 0.0]])
+    ctrl = DampedDOBController(robot, **default_gains(robot, 5e-3, q=qs))
+    for q in qs:
+        assert stability_warnings(ctrl, 5e-3, q=q) == [], q
+
+
+@pytest.mark.parametrize(
+    ("q", "error", "message"),
+    [
+        (
+            np.zeros((3, 3)),
+            DimensionError,
+            r"q must be one configuration \(2,\) or several \(N, 2\)",
+        ),
+        (np.zeros((0, 2)), DimensionError, r"got shape \(0, 2\)"),
+        (np.full((2, 2), np.nan), InvalidParameterError, "q must be finite"),
+        ("abc", InvalidParameterError, "q must be"),
+    ],
+    ids=["columns", "empty", "nan", "text"],
+)
+def test_default_gains_refuse_bad_configurations(two_link, q, error, message):
+    with pytest.raises(error, match=message):
+        default_gains(two_link, 1e-3, q=q)
+
+
 def test_default_gains_unknown_controller(two_link):
     with pytest.raises(UnknownNameError, match=r"unknown controller 'lqr'; known: damped_dob"):
         default_gains(two_link, controller="lqr")

@@ -38,7 +38,7 @@ from .controllers import (
     PaperDOBController,
     PDPlusController,
 )
-from .errors import InvalidParameterError
+from .errors import DimensionError, InvalidParameterError
 from .observers import PaperObserver
 
 if TYPE_CHECKING:
@@ -141,13 +141,39 @@ def joint_space_gains(
     joints': their frequencies are ω √λ(M_n⁻¹ diag M_n), which on a strongly coupled arm
     spread well beyond ω (0.72ω…4.3ω on the paper's two-link arm stretched out,
     0.72ω…2.0ω on Panda at its reference configuration); `stability_warnings` checks
-    the modes. ``q`` defaults to ``robot.reference_configuration``.
+    the modes. ``q`` defaults to ``robot.reference_configuration``; several
+    configurations (N, nq) — samples of the motion — take m_ii as its mean over them, for
+    an arm whose inertia changes much along the motion.
     """
     w = check.gain(natural_frequency, robot.nv, "natural_frequency")
     zeta = check.gain(damping_ratio, robot.nv, "damping_ratio", strictly_positive=False)
-    q = robot.reference_configuration if q is None else check.vector(q, robot.nq, "q")
-    m = np.diag(robot.mass_matrix(q)).copy()
+    m = _joint_inertia(robot, _configurations(robot, q))
     return w**2 * m, 2.0 * zeta * w * m
+
+
+def _configurations(robot: RobotModel, q: np.ndarray | None) -> np.ndarray:
+    """``q`` as (N, nq) finite configurations; default the reference configuration."""
+    if q is None:
+        return robot.reference_configuration[None, :]
+    try:
+        arr = np.asarray(q, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"q must be configurations (numbers), got {q!r}") from exc
+    if arr.ndim <= 1:
+        return check.vector(arr, robot.nq, "q")[None, :]
+    if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] != robot.nq:
+        raise DimensionError(
+            f"q must be one configuration ({robot.nq},) or several (N, {robot.nq}),"
+            f" got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError("q must be finite")
+    return arr
+
+
+def _joint_inertia(robot: RobotModel, qs: np.ndarray) -> np.ndarray:
+    """m_ii [kg·m²]: the diagonal of M_n, averaged over the configurations ``qs``."""
+    return np.mean([np.diag(robot.mass_matrix(q)) for q in qs], axis=0)
 
 
 def computed_torque_gains(
@@ -163,10 +189,13 @@ def computed_torque_gains(
     return w**2, 2.0 * zeta * w
 
 
-def _modal_coupling(robot: RobotModel, q: np.ndarray) -> float:
-    """λ_max(M_n⁻¹ diag M_n) at q: how much faster than a joint the fastest mode is, squared."""
-    M = robot.mass_matrix(q)
-    return float(scipy.linalg.eigh(np.diag(np.diag(M)), M, eigvals_only=True)[-1])
+def _modal_coupling(robot: RobotModel, qs: np.ndarray, m: np.ndarray) -> float:
+    """max over ``qs`` of λ_max(M_n⁻¹ diag m): how much faster than a joint of inertia
+    m_ii the fastest mode is, squared (at one q with m = diag M_n(q): λ_max(M_n⁻¹ diag M_n))."""
+    return max(
+        float(scipy.linalg.eigh(np.diag(m), robot.mass_matrix(q), eigvals_only=True)[-1])
+        for q in qs
+    )
 
 
 def default_gains(
@@ -190,7 +219,8 @@ def default_gains(
       noise and torque limits dominate; ω·dt ≤ 0.05 keeps the loop close to its
       continuous-time design (the ZOH's dt/2 delay costs ω·dt/4 ≤ 0.0125 of damping).
     - Joint-space laws (K_p = ω² m_ii, `joint_space_gains` at ``q``, default the
-      reference configuration): their fastest mode is √s times faster than ω, with
+      reference configuration; with several configurations (N, nq), m_ii their mean and
+      s below the worst of them): their fastest mode is √s times faster than ω, with
       s = λ_max(M_n⁻¹ diag M_n), and their velocity loop has gain 2ζωs. ω is lowered,
       if needed, so that the fastest mode keeps ω√s·dt ≤ 0.1 and 2ζωs·dt ≤ 0.5 (half
       the limit `stability_warnings` uses). At 1 kHz: ω = 20 on Panda (s ≈ 3.9), 13.3 on
@@ -206,7 +236,7 @@ def default_gains(
     """
     dt = check.positive_scalar(control_period, "control_period")
     check.names([controller], _DEFAULT_CONTROLLERS, "controller")
-    q = robot.reference_configuration if q is None else check.vector(q, robot.nq, "q")
+    qs = _configurations(robot, q)
     zeta = DEFAULT_DAMPING_RATIO
     w = min(DEFAULT_NATURAL_FREQUENCY, 0.05 / dt)
     if controller == "computed_torque":
@@ -217,10 +247,10 @@ def default_gains(
             "kd": np.full(robot.nv, kd),
             "observer_bandwidth": np.full(robot.nv, bw),
         }
-    s = _modal_coupling(robot, q)
+    s = _modal_coupling(robot, qs, _joint_inertia(robot, qs))
     w = min(w, 0.1 / (dt * np.sqrt(s)), 0.5 / (2.0 * zeta * dt * s))
     bw = min(DEFAULT_OBSERVER_FACTOR * w, 0.2 / dt)
-    kp, kd = joint_space_gains(robot, w, zeta, q)
+    kp, kd = joint_space_gains(robot, w, zeta, qs)
     if controller == "paper":
         kp = np.maximum(kp, PAPER_MIN_KP)  # K_p = μ + 1 needs K_p > 1
         mu, psi = paper_gains_from_bandwidth(kp, np.full(robot.nv, bw))
