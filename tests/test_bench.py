@@ -67,7 +67,7 @@ def test_bench_on_two_link_gives_the_schema_and_a_table():
 
 
 def test_bench_without_numba_times_the_numpy_step(monkeypatch):
-    monkeypatch.setenv(_jit.ENV, "0")
+    monkeypatch.setenv(_jit.ENV, "numpy")
     (res,) = bench.bench(["two_link"], quick=True)
     assert res.backend == "numpy" and not res.numpy_controller_step_us
     assert "numpy arithmetic" in bench.markdown([res])

@@ -79,7 +79,7 @@ def _close(a, b, scale=None):
 
 def _need_numba() -> None:
     if _jit.kernel() is None:
-        pytest.skip("numba is not installed (the `fast` extra) or DOBC_JIT=0")
+        pytest.skip("numba is not installed (the `fast` extra) or DOBC_BACKEND=numpy")
 
 
 @pytest.fixture(params=["blocks", "scalar", "jit"])
@@ -90,7 +90,7 @@ def combine(request, monkeypatch):
     if request.param == "jit":
         _need_numba()
     else:
-        monkeypatch.setenv(_jit.ENV, "0")
+        monkeypatch.setenv(_jit.ENV, "numpy")
     if request.param == "scalar":
         monkeypatch.setattr(dc, "_BLOCK_PRODUCT_MAX_NV", 0)
     return request.param
@@ -102,7 +102,7 @@ def backend(request, monkeypatch):
     if request.param == "numba":
         _need_numba()
     else:
-        monkeypatch.setenv(_jit.ENV, "0")
+        monkeypatch.setenv(_jit.ENV, "numpy")
     return request.param
 
 
@@ -149,7 +149,7 @@ def test_the_compiled_step_takes_any_float64_vector_and_equals_numpy(panda, limi
 
     monkeypatch.setitem(_jit._cache, "step", spy)
     jitted = _controllers(panda, limit)
-    monkeypatch.setenv(_jit.ENV, "0")
+    monkeypatch.setenv(_jit.ENV, "numpy")
     plain = _controllers(panda, limit)
     n, rows = panda.nv, (dc.REC_G, dc.REC_TAU, dc.REC_DHAT, dc.REC_E)
     steps = 0
@@ -187,9 +187,33 @@ def test_the_compiled_step_reads_the_tables_rows_where_the_numpy_step_writes_the
     assert dc._R_G + dc.REC_TAU == _jit._T_TAU  # the record starts at row G
 
 
-@pytest.mark.parametrize("value", ["0", "false", "OFF", " no "])
-def test_dobc_jit_off_values_give_the_numpy_step(two_link, monkeypatch, value):
+@pytest.mark.parametrize("value", ["numpy", "NumPy", " numpy "])
+def test_dobc_backend_numpy_gives_the_numpy_step(two_link, monkeypatch, value):
     monkeypatch.setenv(_jit.ENV, value)
+    assert compare.make_controller("pd_plus", "ndob", two_link)._kernel.backend == "numpy"
+
+
+@pytest.mark.parametrize("value", ["", "auto", "numba"])
+def test_dobc_backend_auto_and_numba_give_the_compiled_step(two_link, monkeypatch, value):
+    _need_numba()
+    monkeypatch.setenv(_jit.ENV, value)
+    assert compare.make_controller("pd_plus", "ndob", two_link)._kernel.backend == "numba"
+
+
+def test_an_unknown_dobc_backend_is_refused_with_the_known_ones(two_link, monkeypatch):
+    monkeypatch.setenv(_jit.ENV, "fortran")
+    with pytest.raises(
+        dobc.UnknownNameError, match=r"unknown DOBC_BACKEND 'fortran'; known: auto, numba, numpy"
+    ):
+        compare.make_controller("pd_plus", "ndob", two_link)
+
+
+def test_dobc_backend_numba_without_numba_is_an_error(two_link, monkeypatch):
+    monkeypatch.setattr(_jit, "_cache", {"step": None})  # as if numba did not import
+    monkeypatch.setenv(_jit.ENV, "numba")
+    with pytest.raises(dobc.InvalidParameterError, match=r"DOBC_BACKEND=numba needs numba"):
+        compare.make_controller("pd_plus", "ndob", two_link)
+    monkeypatch.setenv(_jit.ENV, "auto")  # auto: the numpy step
     assert compare.make_controller("pd_plus", "ndob", two_link)._kernel.backend == "numpy"
 
 

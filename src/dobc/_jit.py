@@ -5,7 +5,7 @@ With numba installed (``pip install "dobc[fast]"``), `Controller.step` of the la
 observers of `dobc.controllers` calls Pinocchio for M_n, C_n, G_n and then one compiled
 function, `step_kernel`, for everything after: E, Ė, the four matrix-vector products,
 τ, d̂, the next observer state, saturation and a finiteness verdict. Without numba (or
-with the environment variable ``DOBC_JIT=0``) the same step runs as a handful of numpy
+with the environment variable ``DOBC_BACKEND=numpy``) the same step runs as a handful of numpy
 calls (`dobc.controllers._fast_kernel`): the same equations, each numpy call costing
 about as much as a whole compiled pass, which is what `dobc bench` shows side by side.
 
@@ -40,9 +40,10 @@ from contextlib import contextmanager
 
 import numpy as np
 
-#: The environment variable that turns the compiled arithmetic off (`OFF_VALUES`: 0,
-#: false, no, off) or on (anything else, the default) when numba is installed.
-ENV = "DOBC_JIT"
+#: The environment variable that chooses the backend of the hot paths by name:
+#: ``auto`` (the default: numba if it imports, else numpy), ``numba`` or ``numpy``.
+ENV = "DOBC_BACKEND"
+BACKENDS = ("auto", "numba", "numpy")
 
 #: ``step_kernel``'s verdicts.
 OK, NOT_FINITE, BAD_SHAPE = 0, 1, 2
@@ -190,15 +191,28 @@ _cache: dict[str, Callable[..., int] | None] = {}  # compiled kernels (None: no 
 _off = [0]  # `disabled` nesting depth
 
 
+def backend() -> str:
+    """The backend ``DOBC_BACKEND`` names (`BACKENDS`; unset or empty: ``"auto"``)."""
+    value = os.environ.get(ENV, "").strip().lower() or "auto"
+    if value not in BACKENDS:
+        from .errors import UnknownNameError
+
+        raise UnknownNameError(f"unknown {ENV} {os.environ[ENV]!r}; known: {', '.join(BACKENDS)}")
+    return value
+
+
 def enabled() -> bool:
-    """Whether the compiled step is wanted (``DOBC_JIT`` not ``0``) and numba imports."""
+    """Whether controllers built now get the compiled step."""
     return kernel() is not None
 
 
 def kernel() -> Callable[..., int] | None:
-    """`step_kernel` compiled (loaded from numba's cache after the first time), or None.
+    """`step_kernel` compiled (loaded from numba's cache after the first time), or None
+    for the numpy path.
 
-    Read ``DOBC_JIT`` at every call: a controller built after it changes follows it.
+    ``DOBC_BACKEND`` is read at every call: a controller built after it changes
+    follows it. ``"numba"`` without a working numba is an error; ``"auto"`` then warns
+    (if numba is there but cannot compile) and takes numpy.
     """
     return _get("step")
 
@@ -208,15 +222,19 @@ def friction() -> Callable[..., int] | None:
     return _get("friction")
 
 
-#: Values of ``DOBC_JIT`` that turn the compiled arithmetic off (any case).
-OFF_VALUES = frozenset({"0", "false", "no", "off"})
-
-
 def _get(name: str) -> Callable[..., int] | None:
-    if _off[0] or os.environ.get(ENV, "1").strip().lower() in OFF_VALUES:
+    chosen = backend()
+    if _off[0] or chosen == "numpy":
         return None
     if name not in _cache:
-        _cache[name] = _compile(name)
+        _cache[name] = _compile(name, required=chosen == "numba")
+    if _cache[name] is None and chosen == "numba":
+        from .errors import InvalidParameterError
+
+        raise InvalidParameterError(
+            f"{ENV}=numba needs numba, which does not import here: pip install 'dobc[fast]'"
+            f" (or {ENV}=auto to fall back to numpy)"
+        )
     return _cache[name]
 
 
@@ -230,7 +248,7 @@ def disabled() -> Iterator[None]:
         _off[0] -= 1
 
 
-def _compile(name: str) -> Callable[..., int] | None:
+def _compile(name: str, *, required: bool = False) -> Callable[..., int] | None:
     try:
         import numba
         from numba import types
@@ -250,9 +268,15 @@ def _compile(name: str) -> Callable[..., int] | None:
     try:
         return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(fn)
     except Exception as exc:  # a numba that cannot compile here: the numpy path still can
+        if required:
+            from .errors import InvalidParameterError
+
+            raise InvalidParameterError(
+                f"{ENV}=numba: numba {numba.__version__} could not compile {fn.__name__} ({exc})"
+            ) from exc
         warnings.warn(
             f"dobc: numba {numba.__version__} could not compile {fn.__name__} ({exc}); the"
-            f" numpy path runs instead (set {ENV}=0 to skip numba)",
+            f" numpy path runs instead (set {ENV}=numpy to skip numba)",
             RuntimeWarning,
             stacklevel=3,
         )

@@ -406,7 +406,7 @@ def markdown(results: Sequence[RobotBench]) -> str:
         lines += [
             "",
             "The same controller steps with numpy calls instead of the compiled arithmetic"
-            " (what runs without numba, or with DOBC_JIT=0), same run:",
+            " (what runs without numba, or with DOBC_BACKEND=numpy), same run:",
             "",
             "| robot | nv | floor (a) | " + " | ".join(f"{n} numpy (b/a)" for n in names) + " |",
             "|" + "---|" * (3 + len(names)),

@@ -343,7 +343,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
         " plant without friction and (d) its floor, (a) plus its aba calls; prints the"
         " ratios b/a and c/d and the real-time factor of a 1 kHz simulation. With numba"
         " (the fast extra) the steps' arithmetic is compiled, and (b) is also timed on the"
-        " numpy backend in the same run; DOBC_JIT=0 turns the compiled arithmetic off.",
+        " numpy backend in the same run; DOBC_BACKEND=numpy turns the compiled arithmetic off.",
     )
     bnc.add_argument(
         "--robots",

@@ -264,7 +264,7 @@ class Controller(ABC):
         E, Ė and the four products M_n q̈_d, C_n q̇_d, M_n q̇, C_nᵀ q̇ into a
         preallocated table, and forms τ, d̂ and the next observer state as one
         matrix-vector product with coefficients fixed by the gains and ``dt``; with numba
-        installed (the ``fast`` extra; ``DOBC_JIT=0`` turns it off) all of that
+        installed (the ``fast`` extra; ``DOBC_BACKEND=numpy`` turns it off) all of that
         arithmetic after Pinocchio is one compiled call (`dobc._jit`) on the same table.
         Input is checked as at any API edge — a wrong size, a non-number or a
         non-finite value raises a `DOBCError` naming the argument — but at the cost of
