@@ -602,3 +602,22 @@ def test_stage_acceleration_refers_what_it_cannot_take_to_acceleration(two_link,
     plant = dobc.Plant(two_link, friction=_frictions(two_link)["karnopp-net"])
     a = plant.stage_acceleration()(0.0, q, np.array([np.nan, 0.0]), tau)
     assert np.isnan(a).any()  # a non-finite state stays non-finite
+
+
+def test_a_friction_run_is_the_same_on_both_backends(two_link, monkeypatch):
+    """The compare scenario (friction, a torque step, the paper's true plant) sampled at
+    1 kHz: the compiled controller step and friction give the numpy run's record to
+    1e-9 of its size (exp may differ by an ulp; stick–slip does not amplify it here)."""
+    _need_numba()
+    sc = dobc.scenarios.make_scenario("two_link", duration=1.0)
+    runs = {}
+    for name in ("numba", "numpy"):
+        monkeypatch.setenv(_jit.ENV, name)
+        ctrl = compare.make_controller("damped_dob", "paper", sc.nominal, sc.dt)
+        assert ctrl._kernel.backend == name
+        runs[name] = dobc.simulate(sc.plant, ctrl, sc.reference, sc.duration, mode="sampled")
+    a, b = runs["numba"], runs["numpy"]
+    assert not a.diverged and not b.diverged
+    for field in ("q", "v", "tau", "d", "dhat"):
+        x, y = getattr(a, field), getattr(b, field)
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-9 * np.abs(y).max(), err_msg=field)
