@@ -724,3 +724,14 @@ def test_result_load_refuses_files_it_did_not_write(content, message, tmp_path):
         path.write_bytes(content)
     with pytest.raises(dobc.DOBCError, match=message):
         dobc.Result.load(path)
+
+
+@pytest.mark.parametrize("command", ["compare", "bench"])
+def test_an_unknown_backend_is_refused_before_any_work(command, monkeypatch, tmp_path, capfd):
+    monkeypatch.setenv("DOBC_BACKEND", "fortran")
+    argv = [command, "--robot" if command == "compare" else "--robots", "two_link"]
+    argv += ["--out", str(tmp_path / "out")] if command == "compare" else ["--quick"]
+    code, out, err = run_main(argv, capfd)
+    message = r"unknown DOBC_BACKEND 'fortran'; known: auto, numba, numpy"
+    assert_bad_input(command, code, out, err, message, usage=False)
+    assert out == "" and not (tmp_path / "out").exists()

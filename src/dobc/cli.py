@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
+from . import _jit
 from .errors import DOBCError
 
 __all__ = ["main"]
@@ -471,6 +472,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning(command)
+            _jit.backend()  # an unknown DOBC_BACKEND is refused before any work
             return int(args.func(args))
     except DOBCError as exc:
         if args.debug:  # where in the library it was refused
