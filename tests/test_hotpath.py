@@ -178,15 +178,6 @@ def test_the_compiled_step_takes_any_float64_vector_and_equals_numpy(panda, limi
     assert verdicts == [_jit.OK] * steps
 
 
-def test_the_compiled_step_reads_the_tables_rows_where_the_numpy_step_writes_them():
-    """`dobc._jit` names the table rows by number (it cannot import the controllers)."""
-    assert (_jit._T_E, _jit._T_ED, _jit._T_U, _jit._T_Z) == (dc._R_E, dc._R_ED, dc._R_MV, dc._R_Z)
-    assert (_jit._T_RAW, _jit._T_G) == (dc._R_F, dc._R_G)
-    outputs = (_jit._T_ZN, _jit._T_TAU, _jit._T_DHAT, _jit._T_EO)
-    assert outputs == tuple(dc._N_IN + o for o in (dc._O_Z, dc._O_TAU, dc._O_DHAT, dc._O_E))
-    assert dc._R_G + dc.REC_TAU == _jit._T_TAU  # the record starts at row G
-
-
 @pytest.mark.parametrize("value", ["numpy", "NumPy", " numpy "])
 def test_dobc_backend_numpy_gives_the_numpy_step(two_link, monkeypatch, value):
     monkeypatch.setenv(_jit.ENV, value)

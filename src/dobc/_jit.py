@@ -54,10 +54,16 @@ P_KP, P_KD, P_L, P_LDT, P_KPO, P_KDO, P_LIMIT, P_ROWS = range(8)
 #: Entries of the flag array ``F``.
 F_CT, F_OBS, F_CT_OF_VD, F_NDOB, F_LIMIT, F_E_GIVEN, F_SIZE = range(7)
 
-# the table rows it reads and writes (those of dobc.controllers: _R_E, _R_ED, _R_MV as
-# scratch for u, _R_Z, _R_F for τ before saturation, _R_G; the outputs z⁺, τ, d̂, E)
-_T_E, _T_ED, _T_U, _T_Z, _T_RAW, _T_G = 2, 3, 4, 6, 7, 8
-_T_ZN, _T_TAU, _T_DHAT, _T_EO = 10, 11, 12, 13
+# The table both steps share, one nv-vector a row (`dobc.controllers._fast_kernel` says
+# what each holds): the numpy step's product inputs, then its outputs, then the
+# simulator's M_n a, C_n v (rows G … Cv are one record of a period), then the scratch
+# rows of `step_kernel` alone (u of computed torque, τ before saturation).
+_R_M, _R_C, _R_E, _R_ED, _R_MV, _R_CT, _R_Z, _R_F, _R_G = range(9)
+_N_IN = 9
+_O_CHECK, _O_Z, _O_TAU, _O_DHAT, _O_E = range(5)
+_R_MA, _R_CV = _N_IN + 5, _N_IN + 6
+_R_U, _R_RAW = _R_CV + 1, _R_CV + 2
+TABLE_ROWS = _R_RAW + 1
 
 
 def step_kernel(q, v, q_d, v_d, a_d, M, C, G, T, P, F):  # pragma: no cover - compiled
@@ -83,8 +89,9 @@ def step_kernel(q, v, q_d, v_d, a_d, M, C, G, T, P, F):  # pragma: no cover - co
     e_given = F[F_E_GIVEN] != 0
     kp, kd, L, Ldt = P[P_KP], P[P_KD], P[P_L], P[P_LDT]
     kpo, kdo, lim = P[P_KPO], P[P_KDO], P[P_LIMIT]
-    E, Ed, u, z, raw, Gr = T[_T_E], T[_T_ED], T[_T_U], T[_T_Z], T[_T_RAW], T[_T_G]
-    zn, tau, dh, Eo = T[_T_ZN], T[_T_TAU], T[_T_DHAT], T[_T_EO]
+    E, Ed, u, z, raw, Gr = T[_R_E], T[_R_ED], T[_R_U], T[_R_Z], T[_R_RAW], T[_R_G]
+    zn, tau = T[_N_IN + _O_Z], T[_N_IN + _O_TAU]
+    dh, Eo = T[_N_IN + _O_DHAT], T[_N_IN + _O_E]
     # every input enters this sum, so it is finite only if they all are
     acc = 0.0
     for i in range(nq):

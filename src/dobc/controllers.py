@@ -23,6 +23,26 @@ import pinocchio as pin
 from . import _jit
 from . import _validation as check
 from ._dynamics import NominalDynamics
+from ._jit import (
+    _N_IN,
+    _O_CHECK,
+    _O_DHAT,
+    _O_E,
+    _O_TAU,
+    _O_Z,
+    _R_C,
+    _R_CT,
+    _R_CV,
+    _R_E,
+    _R_ED,
+    _R_F,
+    _R_G,
+    _R_M,
+    _R_MA,
+    _R_MV,
+    _R_RAW,
+    _R_Z,
+)
 from .errors import DimensionError, InvalidParameterError, UnknownNameError
 from .observers import Observer, PaperObserver, TorqueNDOB
 from .robot import _crba_in_data
@@ -601,13 +621,11 @@ class PDPlusController(_PDWithObserver):
 #: product and the blocks shrink to scalars (uniform observer gain) — see `_FastKernel`.
 _BLOCK_PRODUCT_MAX_NV = 10
 
-#: Table rows of `_FastKernel` (one nv-vector each).
-_R_M, _R_C, _R_E, _R_ED, _R_MV, _R_CT, _R_Z, _R_F, _R_G = range(9)
-_N_IN = 9  # rows 0…8 are the product's input, then come its output rows:
-#: the check (with blocks, its last entry only), next observer state, τ, d̂, E
-_O_CHECK, _O_Z, _O_TAU, _O_DHAT, _O_E = range(5)
-#: and last the simulator's M_n a, C_n v: rows G … Cv are one record of a period
-_R_MA, _R_CV = _N_IN + 5, _N_IN + 6
+#: Table rows of `_fast_kernel` (one nv-vector each; imported from `dobc._jit`, whose
+#: compiled step writes the same table): rows 0…8 (`_N_IN`) are the product's input,
+#: then come its output rows — the check (with blocks, its last entry only), next
+#: observer state, τ, d̂, E —, then the simulator's M_n a, C_n v: rows G … Cv are one
+#: record of a period; last, the compiled step's own scratch rows.
 #: That record, `_Kernel.record`: rows G_n, (check), z⁺, τ, d̂, E, M_n a, C_n v.
 REC_G, REC_TAU, REC_DHAT, REC_E, REC_MA, REC_CV, REC_ROWS = 0, 3, 4, 5, 6, 7, 8
 
@@ -756,7 +774,7 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
     ct_of_vd = obs == "paper" and not observer.decouple  # type: ignore[union-attr]
     limit = ctrl.torque_limit
 
-    R = np.zeros((_R_CV + 1, n))  # inputs, outputs, record: one table
+    R = np.zeros((_jit.TABLE_ROWS, n))  # inputs, outputs, record, scratch: one table
     rows = list(R)
     r_m, r_c, r_e, r_ed, r_mv, r_ct, r_z, r_f, r_g = rows[:_N_IN]
     r_ma, r_cv = rows[_R_MA], rows[_R_CV]
@@ -940,41 +958,7 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
         copyto(r_z, z_next)
         return tau_ro if ok else None  # (None: non-strict, something is not finite)
 
-    def step_blocks(q, v, q_d, v_d, a_d, dt, strict=True, _checked=False):
-        # `step` for the common case (nv ≤ _BLOCK_PRODUCT_MAX_NV, nq = nv, no output
-        # limit), its branches resolved when the kernel was built; same arithmetic
-        if dt != cell[0]:
-            coefficients(check.positive_scalar(dt, "dt"))
-        try:
-            if q_d.shape != sq or (not law_pd and (v_d.shape != sv or a_d.shape != sv)):
-                raise ValueError("shape")
-            crba(model, data, q)
-            coriolis(model, data, q, v)
-            gravity(model, data, q)
-            sub(q_d, q, r_e)
-            sub(v_d, v, r_ed)
-            if law_pd:
-                M_dot(a_d, r_m)
-                C_dot(v_d, r_c)
-            else:
-                KPD_dot(EE, r_f)
-                add(r_f, a_d, tau_raw)
-                M_dot(tau_raw, r_m)
-                C_dot(v, r_c)
-            copyto(r_g, G)
-            if has_obs:
-                M_dot(v, r_mv)
-                CT_dot(v_d if ct_of_vd else v, r_ct)
-            B_dot(rin, out_head)
-            ok = isfinite(out_flat[check_at])
-        except _BAD_INPUT:
-            ok = False
-        if not ok:  # a bad input, or an output to look at: the general path
-            return step(q, v, q_d, v_d, a_d, dt, strict, _checked)
-        copyto(r_z, z_next)
-        return tau_ro
-
-    r_u, r_raw = rows[_jit._T_U], rows[_jit._T_RAW]  # the compiled step's scratch rows
+    r_raw = rows[_R_RAW]  # the compiled step's τ before saturation
 
     def step_jit(q, v, q_d, v_d, a_d, dt, strict=True, _checked=False):
         # `step` with the arithmetic after Pinocchio one compiled call (`dobc._jit`);
@@ -996,8 +980,6 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
             q, v, q_d, v_d, a_d = _checked_step_input(ctrl, q, v, q_d, v_d, a_d)
             return step_jit(q, v, q_d, v_d, a_d, dt, strict, True)
         if status:
-            r_u[:] = 0.0  # the numpy step's check weighs every row: no stale scratch
-            r_raw[:] = 0.0
             return step(q, v, q_d, v_d, a_d, dt, strict, _checked)
         if limit is not None:
             not_equal(tau, r_raw, out=saturated)
@@ -1013,11 +995,10 @@ def _fast_kernel(ctrl: Controller, law: str, obs: str) -> _Kernel:
         cell[0] = None
         R[:] = 0.0
 
-    for f in (step, step_blocks, step_jit):
+    for f in (step, step_jit):
         f.__doc__ = Controller.step.__doc__
     k = _Kernel()
-    common = blocks and same_space and limit is None
-    k.step = step_jit if jit is not None else step_blocks if common else step
+    k.step = step_jit if jit is not None else step
     k.applied, k.rearm, k.fast = applied, rearm, True
     k.backend = "numba" if jit is not None else "numpy"
     k.z = r_z if has_obs else np.zeros(0)
