@@ -524,7 +524,10 @@ class Simulator:
 
         def rigid_rk4() -> None:
             # the plant over one period, τ held, its acceleration aba alone: RK4 with each
-            # stage state one small product on the table [q, v, a₁…a₄] (views[cur])
+            # stage state one small product on the table [q, v, a₁…a₄] (views[cur]). The
+            # loop of `step` for other plants is the same with `accel` for `aba`; calling
+            # aba through such a function costs a frame a stage, +3.5 µs (6 %) on a Panda
+            # step (measured), hence this copy
             nonlocal cur
             A, q, v, a1, a2, a3, a4, _, nxt, _ = views[cur]
             for s in range(substeps):
