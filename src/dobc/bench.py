@@ -112,28 +112,14 @@ class RobotBench:
         return self.sim_step_us / self.sim_floor_us
 
 
-def _timer(fn: Callable[[], object], calls: int) -> Callable[[], float]:
-    """A batch of ``calls`` calls of ``fn``: returns µs per call."""
+def _timer(fn: Callable[..., object], calls: int, args: tuple = ()) -> Callable[[], float]:
+    """A batch of ``calls`` calls of ``fn(*args)``, called directly (no wrapper frame
+    around what is timed): returns µs per call."""
 
     def batch() -> float:
         start = time.perf_counter_ns()
         for _ in range(calls):
-            fn()
-        return (time.perf_counter_ns() - start) / calls / 1e3
-
-    return batch
-
-
-def _step_timer(step: Callable[..., object], args: tuple, calls: int) -> Callable[[], float]:
-    """A batch of ``calls`` calls of ``step(q, v, q_d, v_d, a_d, dt)``, called directly
-    (no wrapper frame around it, as the floor's batch calls its one function): µs per call.
-    """
-    q, v, q_d, v_d, a_d, dt = args
-
-    def batch() -> float:
-        start = time.perf_counter_ns()
-        for _ in range(calls):
-            step(q, v, q_d, v_d, a_d, dt)
+            fn(*args)
         return (time.perf_counter_ns() - start) / calls / 1e3
 
     return batch
@@ -217,14 +203,14 @@ def bench_robot(
         coriolis(m, d, q, v)
         gravity(m, d, q)
 
-    batches = {"floor": _timer(floor, calls), "aba": _timer(lambda: aba(pm, pd, q, v, tau), calls)}
+    batches = {"floor": _timer(floor, calls), "aba": _timer(aba, calls, (pm, pd, q, v, tau))}
     controllers: dict[str, Controller] = {}
     args = (q, v, q_d, v_d, a_d, dt)
     for name, obs in CONTROLLERS:
         c = make_controller(name, obs, nominal, dt)
         c.reset(q, v)
         controllers[name] = c
-        batches[name] = _step_timer(c.step, args, calls)
+        batches[name] = _timer(c.step, calls, args)
     backend = controllers[CONTROLLERS[0][0]]._kernel.backend
     if backend == "numba":  # the same steps without the compiled arithmetic, same run
         with _jit.disabled():
@@ -232,8 +218,8 @@ def bench_robot(
                 c = make_controller(name, obs, nominal, dt)
                 c.reset(q, v)
                 controllers[f"{name} (numpy)"] = c
-                batches[f"{name} (numpy)"] = _step_timer(c.step, args, calls)
-    batches["reference"] = _timer(lambda: reference(t0), calls)
+                batches[f"{name} (numpy)"] = _timer(c.step, calls, args)
+    batches["reference"] = _timer(reference, calls, (t0,))
 
     n_sim = (repeats + 1) * sim_calls + 1
     sims = {}
