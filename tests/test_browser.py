@@ -83,7 +83,9 @@ def keep(*paths: Path) -> None:
             shutil.copy(p, Path(out) / p.name)
 
 
-CHROMIUM_TIMEOUT = 40  # [s] one screenshot; a normal one takes 1–10 s here
+#: [s] one screenshot. A normal one takes 1–10 s on an idle machine, but the 29 MB Panda
+#: page ran past 40 s three times in a row in one full CI run on a loaded one
+CHROMIUM_TIMEOUT = 90
 
 
 def screenshot(chromium: str, page: Path, *, budget_ms: int = 6000) -> np.ndarray:
@@ -116,8 +118,8 @@ def screenshot(chromium: str, page: Path, *, budget_ms: int = 6000) -> np.ndarra
         tail = ""
         # headless Chromium's virtual-time budget now and then never ends (seen on both
         # pages, about once in twenty screenshots): a run still going after
-        # `CHROMIUM_TIMEOUT` (4× the Panda page's ~10 s) is killed with its whole process
-        # group and tried again; three hangs in a row fail the test
+        # `CHROMIUM_TIMEOUT` is killed with its whole process group and tried again; three
+        # in a row fail the test
         for _attempt in range(3):
             proc = subprocess.Popen(
                 cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
