@@ -140,11 +140,17 @@ def test_a_plain_numpy_subclass_runs_in_simulate_as_the_built_in_law(panda, limi
         a = dobc.simulate(plant, mine, ref, 1.0, mode="sampled")
         b = dobc.simulate(plant, builtin, ref, 1.0, mode="sampled")
     assert a.t.size == b.t.size == 1001
-    scale = float(np.abs(b.tau).max())
+    # 1e-12 of τ's size, τ's size at least 10 N·m: the two steps round differently (numpy
+    # against the compiled lines), and the loop's gains carry differences of 1e-16 in
+    # the state to ~5e-12 N·m in τ (measured), more than 1e-12 of a τ clipped at 2.5 N·m
+    scale = max(10.0, float(np.abs(b.tau).max()))
     np.testing.assert_allclose(a.tau, b.tau, rtol=0, atol=1e-12 * scale)
     for field in ("d", "dhat", "E", "q", "v"):
         x, y = getattr(a, field), getattr(b, field)
-        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, float(np.abs(y).max())))
+        size = max(1.0, float(np.abs(y).max()))
+        if field == "d":  # τ − (G_n + M_n a + C_n v): rounded at the size of its terms
+            size = max(size, scale)
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * size)
     if limit:
         assert b.saturated.any()
         np.testing.assert_array_equal(a.saturated, b.saturated)

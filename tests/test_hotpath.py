@@ -620,6 +620,9 @@ def test_the_two_backends_agree_over_a_run_on_every_law_and_observer(panda, limi
         panda.perturbed(mass_scale=1.2), friction=dobc.scenarios.default_friction(panda)
     )
     ref = dobc.scenarios.exercising_reference(panda)
+    # the same plant integration for both (the numpy one: without numba there is no
+    # other), so that what is compared is the controllers' two backends alone
+    monkeypatch.setattr(dobc._lanes, "supported", lambda plant: False)
     runs = {}
     for backend in ("numba", "numpy"):
         if backend == "numpy":

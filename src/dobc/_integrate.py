@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import InvalidParameterError
+from .plant import ABA_WORLD
 from .robot import RobotModel
 
 #: Longest plant step of the sampled mode's default ``substeps`` [s]: RK4 at 0.25 ms
@@ -39,6 +40,14 @@ class PlantStepper:
 
     def __init__(self, plant, dt: float, substeps: int, q0: np.ndarray, v0: np.ndarray) -> None:
         self.model, self.nq, self.nv = plant.model, plant.nq, plant.nv
+        from . import _lanes
+
+        if _lanes.supported(plant):  # the compiled stages, as a lockstep batch runs them
+            lanes = _lanes.Lanes(plant, dt, substeps, q0[None, :], v0[None, :])
+            self.q, self.v = lanes.S[0, 0], lanes.S[0, 1]
+            self.qv = lanes.S[0, :2].reshape(-1)
+            self.acceleration, self.advance = self._bind_lanes(lanes)
+            return
         self._data = plant.model.createData()
         self._rigid = plant.is_rigid_body
         self._accel = plant.stage_acceleration()
@@ -85,20 +94,39 @@ class PlantStepper:
 
         self.acceleration, self.advance = self._bind()
 
+    @staticmethod
+    def _bind_lanes(lanes):
+        """`acceleration` and `advance` of a single `dobc._lanes.Lanes` lane."""
+        tau0, a0, copyto = lanes.tau[0], lanes.a[0], np.copyto
+        accel, step = lanes.acceleration, lanes.advance
+
+        def acceleration(t: float, tau: np.ndarray) -> np.ndarray:
+            """q̈ at the current state under τ [rad/s²] (kept as the first RK4 stage)."""
+            copyto(tau0, tau)
+            accel(t)
+            return a0
+
+        def advance(tau: np.ndarray, t: float) -> None:
+            """One period on from the state of the last `acceleration` call, τ held."""
+            copyto(tau0, tau)
+            step(t)
+
+        return acceleration, advance
+
     def _bind(self):
         """`acceleration` and `advance` as closures over what they touch."""
         model, data, views, states = self.model, self._data, self._views, self._states
         accel, rigid, substeps, h = self._accel, self._rigid, self._substeps, self._h
         C2d, C3d, C4d, CFd = self._C
         QV, qs, vs = self._QV, self._qs, self._vs
-        aba, copyto = pin.aba, np.copyto
+        aba, copyto, world = pin.aba, np.copyto, ABA_WORLD
         me = self
 
         def acceleration(t: float, tau: np.ndarray) -> np.ndarray:
             """q̈ at the current state under τ [rad/s²] (kept as the first RK4 stage)."""
             a1 = me._a1
             if rigid:
-                copyto(a1, aba(model, data, me.q, me.v, tau))
+                copyto(a1, aba(model, data, me.q, me.v, tau, *world))
             else:
                 copyto(a1, accel(t, me.q, me.v, tau))
             return a1
@@ -110,13 +138,13 @@ class PlantStepper:
                 for s in range(substeps):
                     A, q, v, a1, a2, a3, a4, nxt = views[cur]
                     if s:
-                        copyto(a1, aba(model, data, q, v, tau))
+                        copyto(a1, aba(model, data, q, v, tau, *world))
                     C2d(A, QV)
-                    copyto(a2, aba(model, data, qs, vs, tau))
+                    copyto(a2, aba(model, data, qs, vs, tau, *world))
                     C3d(A, QV)
-                    copyto(a3, aba(model, data, qs, vs, tau))
+                    copyto(a3, aba(model, data, qs, vs, tau, *world))
                     C4d(A, QV)
-                    copyto(a4, aba(model, data, qs, vs, tau))
+                    copyto(a4, aba(model, data, qs, vs, tau, *world))
                     CFd(A, nxt)
                     cur ^= 1
             else:

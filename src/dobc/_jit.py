@@ -43,6 +43,32 @@ OK, NOT_FINITE, BAD_SHAPE = equations.OK, equations.NOT_FINITE, equations.BAD_SH
 FRICTION_SLIDING, FRICTION_APPLIED, FRICTION_NET = 0, 1, 2
 
 
+def friction_joint(vi, taui, nlei, wi, c1, c2, K, band, kind):  # pragma: no cover - compiled
+    """One joint of `friction_kernel`: (τ − w, the stick weight exp(−(v/band)²); 0 when
+    the friction has no stick phase). The stick torque T (with ``nlei``) enters only
+    through that weight: where it is 0.0 the result does not depend on ``nlei``."""
+    if vi > 0.0:
+        sgn = 1.0
+    elif vi < 0.0:
+        sgn = -1.0
+    elif vi == 0.0:
+        sgn = 0.0
+    else:
+        sgn = vi  # NaN, as numpy's sign
+    d = c1 * sgn + c2 * vi  # paper (50)
+    e = 0.0
+    if kind != FRICTION_SLIDING:
+        T = taui if kind == FRICTION_APPLIED else taui - nlei - wi
+        if T > K:  # clip(T, −K, K), NaN kept: paper (54)
+            T = K
+        elif T < -K:
+            T = -K
+        r = vi / band
+        e = math.exp(-(r * r))
+        d = d + (T - d) * e  # paper (53)
+    return taui - (wi + d), e
+
+
 def friction_kernel(v, tau, nle, w_ext, P, band, kind, out):  # pragma: no cover - compiled
     """``out`` = τ − w, w = w_ext + friction, for `dobc.plant.Plant`'s RK4 stages.
 
@@ -57,28 +83,84 @@ def friction_kernel(v, tau, nle, w_ext, P, band, kind, out):  # pragma: no cover
         return BAD_SHAPE
     if P.shape[1] != n:
         return BAD_SHAPE
-    c1, c2, K = P[0], P[1], P[2]
     for i in range(n):
-        vi = v[i]
-        if vi > 0.0:
-            sgn = 1.0
-        elif vi < 0.0:
-            sgn = -1.0
-        elif vi == 0.0:
-            sgn = 0.0
-        else:
-            sgn = vi  # NaN, as numpy's sign
-        d = c1[i] * sgn + c2[i] * vi  # paper (50)
-        if kind != FRICTION_SLIDING:
-            T = tau[i] if kind == FRICTION_APPLIED else tau[i] - nle[i] - w_ext[i]
-            if T > K[i]:  # clip(T, −K, K), NaN kept: paper (54)
-                T = K[i]
-            elif T < -K[i]:
-                T = -K[i]
-            r = vi / band
-            d = d + (T - d) * math.exp(-(r * r))  # paper (53)
-        out[i] = tau[i] - (w_ext[i] + d)
+        out[i] = friction_joint(
+            v[i], tau[i], nle[i], w_ext[i], P[0, i], P[1, i], P[2, i], band, kind
+        )[0]
     return OK
+
+
+#: `stage_kernel`'s friction kind without friction (τ − w_ext alone).
+FRICTION_NONE = 3
+#: Rows of a lane's RK4 table (`stage_kernel`'s ``S``) and of its stage buffers (``B``).
+S_Q, S_V, S_A1, S_A2, S_A3, S_A4 = range(6)
+B_Q, B_V, B_U, B_A = range(4)
+#: `stage_kernel`'s steps: the friction again (fresh C v + G), the stage states 1–4, the
+#: end of a substep then stage 1 of the next, the end of the last substep.
+FRICTION_AGAIN, STAGE_1, STAGE_2, STAGE_3, STAGE_4, NEXT_SUBSTEP, END = range(7)
+
+
+def stage_kernel(which, S, B, TAU, w_ext, NLE, P, H, need):  # pragma: no cover - compiled
+    """One step of classical RK4 (Nyström form) on every lane (run) of a plant: the
+    acceleration the last ``aba`` gave (``B[B_A]``) into its row of the lane's table
+    ``S`` [q, v, a₁, a₂, a₃, a₄], the next stage's state into ``B[B_Q]``, ``B[B_V]``
+    (or the substep's end into q, v), and τ − w at that state into ``B[B_U]`` (the
+    input of the next ``aba``).
+
+    ``H``: h/2, h²/4, h, h²/2, h²/6, h/6, h/3, the friction's band and kind. The stick
+    torque of `FRICTION_NET` needs C v + G at the stage state (``NLE``); the kernel uses
+    what ``NLE`` holds and sets ``need[j]`` = 1 where its stick weight is not 0.0 (for
+    those lanes the caller writes ``NLE`` and calls again with `FRICTION_AGAIN`, which
+    redoes only their friction). Returns how many lanes need it.
+    """
+    N, n = S.shape[0], S.shape[2]
+    band, kind = H[7], int(H[8])
+    count = 0
+    for j in range(N):
+        X = S[j]
+        qs, vs, u = B[B_Q, j], B[B_V, j], B[B_U, j]
+        if which == FRICTION_AGAIN:
+            if need[j] == 0:
+                continue
+        else:
+            if which >= STAGE_2:  # the last aba's output: a₁ (stage 2) … a₄ (end)
+                row = which if which <= S_A4 else S_A4
+                for i in range(n):
+                    X[row, i] = B[B_A, j, i]
+            for i in range(n):
+                q, v = X[S_Q, i], X[S_V, i]
+                if which == STAGE_2:
+                    qs[i] = q + H[0] * v
+                    vs[i] = v + H[0] * X[S_A1, i]
+                elif which == STAGE_3:
+                    qs[i] = q + H[0] * v + H[1] * X[S_A1, i]
+                    vs[i] = v + H[0] * X[S_A2, i]
+                elif which == STAGE_4:
+                    qs[i] = q + H[2] * v + H[3] * X[S_A2, i]
+                    vs[i] = v + H[2] * X[S_A3, i]
+                elif which >= NEXT_SUBSTEP:  # q⁺, v⁺; then (next substep) stage 1
+                    a1, a2, a3, a4 = X[S_A1, i], X[S_A2, i], X[S_A3, i], X[S_A4, i]
+                    X[S_Q, i] = q + H[2] * v + H[4] * a1 + H[4] * a2 + H[4] * a3
+                    X[S_V, i] = v + H[5] * a1 + H[6] * a2 + H[6] * a3 + H[5] * a4
+                    qs[i], vs[i] = X[S_Q, i], X[S_V, i]
+                else:  # stage 1: the state itself
+                    qs[i], vs[i] = q, v
+            if which == END:
+                continue
+        stick = 0.0
+        tau, nle = TAU[j], NLE[j]
+        for i in range(n):
+            if kind == FRICTION_NONE:
+                u[i] = tau[i] - w_ext[i]
+            else:
+                u[i], e = friction_joint(
+                    vs[i], tau[i], nle[i], w_ext[i], P[0, i], P[1, i], P[2, i], band, kind
+                )
+                stick = max(stick, e)
+        flag = 1 if (kind == FRICTION_NET and stick != 0.0 and which != FRICTION_AGAIN) else 0
+        need[j] = flag
+        count += flag
+    return count
 
 
 _cache: dict[str, Callable[..., int] | None] = {}  # compiled kernels (None: no numba)
@@ -116,6 +198,14 @@ def friction() -> Callable[..., int] | None:
     return _get("friction")
 
 
+def lanes() -> dict[str, Callable[..., int]] | None:
+    """The compiled kernels of lockstep runs (`stage_kernel`, and `dobc.equations`'
+    `products_kernel`, `lockstep_kernel`, `actuate_kernel`, `record_kernel`) by name,
+    or None (as `kernel`)."""
+    out = {name: _get(name) for name in ("stage", "products", "lockstep", "actuate", "record")}
+    return None if any(f is None for f in out.values()) else out  # type: ignore[return-value]
+
+
 def _get(name: str) -> Callable[..., int] | None:
     chosen = backend()
     if _off[0] or chosen == "numpy":
@@ -148,23 +238,51 @@ def _compile(name: str, *, required: bool = False) -> Callable[..., int] | None:
         from numba import types
     except ImportError:
         return None
-    vec = types.Array(types.float64, 1, "A", readonly=True)
-    mat = types.Array(types.float64, 2, "A", readonly=True)
-    if name == "step":
-        from numba.extending import register_jitable
+    from numba.extending import register_jitable
 
-        for f in (*equations.FUNCTIONS, equations.law_torque, equations.observer_rate):
-            if f not in _registered:  # each once a process: its overload for compiled code
-                register_jitable(f)
-                _registered.add(f)
-        table = types.Array(types.float64, 2, "C")
-        flags = types.Array(types.int64, 1, "C", readonly=True)
-        sig = types.int64(vec, vec, vec, vec, vec, mat, mat, vec, table, mat, flags)
+    f8, i8 = types.float64, types.int64
+    vec = types.Array(f8, 1, "A", readonly=True)
+    mat = types.Array(f8, 2, "A", readonly=True)
+    table, out = types.Array(f8, 2, "C"), types.Array(f8, 1, "C")
+    flags = types.Array(i8, 1, "C", readonly=True)
+    lanes2, lanes3 = types.Array(f8, 2, "C"), types.Array(f8, 3, "C")
+    ints = types.Array(i8, 1, "C")
+    jitable = (*equations.FUNCTIONS, equations.law_torque, equations.observer_rate)
+    if name in ("lockstep", "record", "products"):  # the lockstep's: one lane, one step
+        jitable += (equations.step_kernel, equations.products_kernel)
+        _lane_matrix_overload()
+    if name in ("friction", "stage"):
+        jitable = (friction_joint,)
+    for f in jitable:
+        if f not in _registered:  # each once a process: its overload for compiled code
+            register_jitable(f)
+            _registered.add(f)
+    if name == "step":
+        sig = i8(vec, vec, vec, vec, vec, mat, mat, vec, table, mat, flags)
         fn = equations.step_kernel
-    else:
-        out = types.Array(types.float64, 1, "C")
-        sig = types.int64(vec, vec, vec, vec, mat, types.float64, types.int64, out)
+    elif name == "friction":
+        sig = i8(vec, vec, vec, vec, mat, f8, i8, out)
         fn = friction_kernel
+    elif name == "stage":
+        sig = i8(i8, lanes3, lanes3, lanes2, vec, lanes2, mat, vec, ints)
+        fn = stage_kernel
+    elif name == "products":
+        sig = i8(mat, mat, vec, vec, table)
+        fn = equations.products_kernel
+    elif name == "lockstep":
+        iflags = types.Array(i8, 2, "C", readonly=True)
+        addresses = types.Array(types.intp, 2, "C", readonly=True)
+        sig = i8(i8, ints, lanes3, lanes3, lanes3, lanes3, addresses, lanes3, lanes3, iflags, ints)
+        fn = equations.lockstep_kernel
+    elif name == "actuate":
+        iflags = types.Array(i8, 2, "C", readonly=True)
+        sat = types.Array(types.boolean, 2, "C")
+        sig = i8(lanes3, iflags, lanes2, vec, types.boolean, ints, lanes2, sat)
+        fn = equations.actuate_kernel
+    else:  # "record"
+        addresses = types.Array(types.intp, 2, "C", readonly=True)
+        sig = i8(i8, ints, lanes3, lanes2, addresses, lanes3, lanes3, lanes3)
+        fn = equations.record_kernel
     try:
         return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(fn)
     except Exception as exc:  # a numba that cannot compile here: the numpy path still can
@@ -184,3 +302,33 @@ def _compile(name: str, *, required: bool = False) -> Callable[..., int] | None:
 
 
 _registered: set = set()
+
+
+def _lane_matrix_overload() -> None:
+    """`dobc.equations.lane_matrix` in compiled code: a column-major view of the memory at
+    an address (the lockstep reads each lane's M_n, C_n, G_n where Pinocchio wrote them;
+    the batch keeps those ``Data`` alive)."""
+    if equations.lane_matrix in _registered:
+        return
+    import numba
+    from numba import types
+    from numba.extending import intrinsic, overload
+
+    @intrinsic
+    def pointer(typingctx, address):
+        target = types.CPointer(types.float64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(target))
+
+        return target(address), codegen
+
+    @overload(equations.lane_matrix)
+    def lane_matrix(addresses, j, which, n):
+        def impl(addresses, j, which, n):
+            cols = n if which < 2 else 1
+            return numba.farray(pointer(addresses[j, which]), (n, cols))
+
+        return impl
+
+    _registered.add(equations.lane_matrix)

@@ -85,7 +85,7 @@ class Step:
     """A built step (see the module's docstring); ``backend`` is ``"numba"``,
     ``"numpy"`` or ``"python"`` (the generic step)."""
 
-    __slots__ = ("applied", "backend", "output", "rearm", "step", "z")
+    __slots__ = ("applied", "backend", "lane", "output", "rearm", "step", "z")
 
     step: Callable[..., np.ndarray | None]
     applied: Callable[[np.ndarray], None]
@@ -93,6 +93,11 @@ class Step:
     z: np.ndarray
     output: StepOutput
     backend: str
+    #: ``lane(dt)`` → (T, P, F, dt L): the compiled step's table, coefficients for
+    #: ``dt``, flags and the NDOB's correction factor, for a lockstep batch
+    #: (`dobc.simulate_many`) to run the same `dobc.equations.step_kernel`; None for
+    #: the numpy and generic steps.
+    lane: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None
 
     @property
     def fast(self) -> bool:
@@ -212,7 +217,8 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
     t = eq.StepTable(n)
     T = t.T
     F = eq.flag_table(law, obs, y_is_vd, limit is not None, not same_space)
-    cell: list = [None, None]  # dt the coefficients are for, the compiled step's P
+    # dt the coefficients are for, the compiled step's P, the gains, dt the numpy map is for
+    cell: list = [None, None, None, None]
     saturated = np.zeros(n, dtype=bool) if limit is not None else None
     out = StepOutput(t.record, n, saturated)
     jit = _jit.kernel()  # the compiled step, or None (numpy)
@@ -232,10 +238,18 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
             kpo, kdo = observer.kp, observer.kd  # type: ignore[union-attr]
         else:
             kpo, kdo = np.zeros(n), np.zeros(n)
-        nonlocal W_dot, U_dot, K_dot, S_dot
         Ldt[:] = L * dt
         cell[1] = eq.gain_table(n, kp, kd, L, kpo, kdo, limit, dt)
-        # the numpy step's map (also the compiled step's fallback, on the same table)
+        cell[2] = (kp, kd, L, kpo, kdo, dt)
+        cell[0] = dt
+        if jit is None:
+            numpy_map()
+
+    def numpy_map() -> None:
+        """The numpy step's map for the gains `coefficients` read (the compiled step's
+        fallback too, on the same table: built the first time it is needed)."""
+        kp, kd, L, kpo, kdo, dt = cell[2]
+        nonlocal W_dot, U_dot, K_dot, S_dot
         lin = eq.linear_step(law, obs, kp, kd, L, kpo, kdo, dt)
         scalar = None if n <= _BLOCKS_MAX_NV else _scalar_map(lin, n)
         W_dot = _numpy_map(lin, n).dot if scalar is None else None
@@ -245,7 +259,7 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
         if law == eq.CT:  # u = [c_a | c_E | c_Ė] · [q̈_d, E, Ė]
             u = eq.linear_acceleration(kp, kd)
             U_dot = np.hstack([np.diag(u.coefficient(r, n)) for r in ("a", "E", "Ed")]).dot
-        cell[0] = dt
+        cell[3] = dt
 
     # bound methods looked up once (C_nᵀ y through the C-ordered view of C_n's storage)
     M_dot, C_dot, CT_dot = M.dot, C.dot, C.T.dot
@@ -273,6 +287,8 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
     def step(q, v, q_d, v_d, a_d, dt, strict=True, _checked=False):
         if dt != cell[0]:
             coefficients(check.positive_scalar(dt, "dt"))
+        if cell[3] != cell[0]:  # (the compiled step's fallback, the first time)
+            numpy_map()
         try:
             # the shapes numpy would broadcast without complaint (the others reach a
             # Pinocchio call or a matrix product, which refuse them)
@@ -375,7 +391,7 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
         copyto(r_tau, tau_applied)
 
     def rearm() -> None:  # (reset) gains re-read at the next step, the table cleared
-        cell[0] = None
+        cell[0] = cell[3] = None
         T[:] = 0.0
 
     def complete(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
@@ -384,15 +400,26 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
         C_dot(v, r_Cv)
 
     def complete_jit(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
-        M_dot(a, r_Ma)  # (G_n: written by the compiled step) this step's M_n, C_n
-        C_dot(v, r_Cv)
+        # (G_n: written by the compiled step) this step's M_n a, C_n v, by the lines a
+        # lockstep batch runs
+        if products(M, C, a, v, T):
+            M_dot(a, r_Ma)
+            C_dot(v, r_Cv)
+
+    def lane(dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if dt != cell[0]:
+            coefficients(check.positive_scalar(dt, "dt"))
+        return T, cell[1], F, Ldt
 
     tau_ro = _read_only(t.tau)
-    out.complete = complete_jit if jit is not None else complete
+    kernels = _jit.lanes() if jit is not None else None
+    products = kernels["products"] if kernels is not None else None
+    out.complete = complete_jit if products is not None else complete
     s = Step()
     s.step = step_jit if jit is not None else step
     s.applied, s.rearm, s.output = applied, rearm, out
     s.backend = "numba" if jit is not None else "numpy"
+    s.lane = lane if products is not None else None
     s.z = t.z if has_obs else np.zeros(0)
     return s
 
@@ -448,6 +475,7 @@ def generic_step(ctrl: Controller) -> Step:
     s = Step()
     s.step, s.applied, s.rearm, s.output = step, applied, (lambda: None), out
     s.backend = "python"
+    s.lane = None
     s.z = z
     return s
 

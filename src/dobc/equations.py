@@ -256,6 +256,94 @@ def step_kernel(q, v, q_d, v_d, a_d, M, C, G, T, P, F):  # pragma: no cover - co
     return OK
 
 
+def products_kernel(M, C, a, v, T):  # pragma: no cover - compiled
+    """The record's nominal terms M_n a and C_n v into the table's rows ``Ma``, ``Cv``
+    (`StepOutput.complete` of the compiled step; the lockstep record the same lines)."""
+    n = v.shape[0]
+    for i in range(n):
+        ma = cv = 0.0
+        for j in range(n):
+            ma += M[i, j] * a[j]
+            cv += C[i, j] * v[j]
+        T[_MA, i], T[_CV, i] = ma, cv
+    return OK
+
+
+# ------------------------------------------------------------------ many steps in lockstep
+# `dobc.simulate_many`: lane j of a batch is one run, its table Ts[j] the table its
+# controller's own step would use, so each lane does what `step_kernel` does alone.
+def lane_matrix(addresses, j, which, n):  # pragma: no cover - compiled code only
+    """In compiled code (`dobc._jit` gives its implementation): the n × n column-major
+    matrix (n = 1: the vector) at address ``addresses[j, which]`` — lane j's M_n, C_n or
+    G_n where Pinocchio left them in the lane's ``Data``."""
+    raise NotImplementedError("lane_matrix exists in compiled code only")
+
+
+def lockstep_kernel(k, ref, S, QD, VD, AD, MCG, Ts, Ps, Fs, status):  # pragma: no cover
+    """`step_kernel` on every lane at period ``k``: the state S[j, 0], S[j, 1], the
+    reference ``ref[j]``'s row k, M_n, C_n, G_n in the lane's Pinocchio ``Data`` (their
+    addresses: ``MCG[j]``); the verdict of each in ``status``."""
+    n = S.shape[2]
+    for j in range(S.shape[0]):
+        r = ref[j]
+        M, C = lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n)
+        G = lane_matrix(MCG, j, 2, n)[:, 0]
+        status[j] = step_kernel(
+            S[j, 0], S[j, 1], QD[r, k], VD[r, k], AD[r, k], M, C, G, Ts[j], Ps[j], Fs[j]
+        )
+    return OK
+
+
+def actuate_kernel(Ts, Fs, Ldt, limit, has_limit, status, TAU, SAT):  # pragma: no cover
+    """What the drives of each lane whose step is `OK` apply: τ clipped at the plant's
+    ``limit`` (as numpy's clip), the NDOB's state corrected for the clipped part as
+    `Controller.applied` does (z += dt L (τ_applied − τ)) and τ set to it; ``SAT`` the
+    joints the controller's or the plant's limit clipped; ``TAU`` the τ applied."""
+    n = Ts.shape[2]
+    for j in range(Ts.shape[0]):
+        if status[j] != OK:
+            continue
+        T = Ts[j]
+        clipped = False
+        for i in range(n):
+            SAT[j, i] = Fs[j, _F_LIMIT] != 0 and T[_TAU, i] != T[_RAW, i]
+            c = T[_TAU, i]
+            if has_limit:
+                if c < -limit[i]:
+                    c = -limit[i]
+                elif c > limit[i]:
+                    c = limit[i]
+                if c != T[_TAU, i]:
+                    clipped = True
+                    SAT[j, i] = True
+            TAU[j, i] = c
+        if clipped:
+            for i in range(n):
+                if Fs[j, _F_OBS] == NDOB:
+                    T[_Z, i] = T[_Z, i] + Ldt[j, i] * (TAU[j, i] - T[_TAU, i])
+                T[_TAU, i] = TAU[j, i]
+    return OK
+
+
+def record_kernel(k, ids, S, A, MCG, Ts, QV, REC):  # pragma: no cover - compiled
+    """Row k of each lane's run: [q, v] into ``QV[ids[j], k]`` and the step's record
+    [τ, d̂, E, G_n, M_n a, C_n v] (a: the plant's acceleration ``A[j]``) into
+    ``REC[ids[j], k]``."""
+    n = S.shape[2]
+    for j in range(S.shape[0]):
+        T = Ts[j]
+        M, C = lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n)
+        products_kernel(M, C, A[j], S[j, 1], T)
+        r = ids[j]
+        for i in range(n):
+            QV[r, k, i] = S[j, 0, i]
+            QV[r, k, n + i] = S[j, 1, i]
+        for f in range(6):
+            for i in range(n):
+                REC[r, k, f * n + i] = T[_TAU + f, i]
+    return OK
+
+
 # ------------------------------------------------------------------ the numpy step's map
 class Linear:
     """A symbolic vector: Σ_r c_r ∘ row_r over named rows, c_r per-joint coefficients.

@@ -42,6 +42,12 @@ RK4_STABILITY_LIMIT = 2.785
 #: limit leaves room for both.
 STABLE_STEP_SAFETY = 0.5
 
+#: The extra argument of the plant's ``pinocchio.aba`` calls: the world convention, which
+#: is what ``pinocchio.abaInParallel`` computes, so that a run alone and the same run in a
+#: lockstep batch (`dobc.simulate_many`) compute the same numbers bit for bit (a
+#: Pinocchio without conventions: none).
+ABA_WORLD: tuple = (pin.Convention.WORLD,) if hasattr(pin, "Convention") else ()
+
 
 @dataclass(frozen=True)
 class JointDynamics:
@@ -260,7 +266,24 @@ class Plant:
     def acceleration(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """a = M⁻¹(τ − C v − G − w) [rad/s²] of the true plant (ABA)."""
         w = self.disturbance(t, q, v, tau)
-        return pin.aba(self.model, self.data, q, v, tau - w)
+        return pin.aba(self.model, self.data, q, v, tau - w, *ABA_WORLD)
+
+    def friction_parameters(self) -> tuple[int, float, np.ndarray] | None:
+        """The friction as the compiled kernels of `dobc._jit` take it: (kind, band,
+        rows c₁, c₂, K), with kind `_jit.FRICTION_NONE` without friction; None for a
+        friction they do not compute (another `Friction` subclass)."""
+        f = self.friction
+        if f is None:
+            return _jit.FRICTION_NONE, 1.0, np.zeros((3, self.nv))
+        if type(f) not in (CoulombViscous, KarnoppRevised):
+            return None
+        if isinstance(f, KarnoppRevised):
+            net = f.stick_torque == "net"
+            kind = _jit.FRICTION_NET if net else _jit.FRICTION_APPLIED
+            band, K = f.band, f.static_level
+        else:
+            kind, band, K = _jit.FRICTION_SLIDING, 1.0, np.zeros(self.nv)
+        return kind, float(band), np.array([f.coulomb, f.viscous, K], dtype=float)  # type: ignore[union-attr]
 
     def stage_acceleration(
         self,
@@ -273,15 +296,10 @@ class Plant:
         """
         f = self.friction
         kern = _jit.friction() if f is not None else None
-        if kern is None or type(f) not in (CoulombViscous, KarnoppRevised):
+        params = self.friction_parameters()
+        if kern is None or f is None or params is None:
             return self.acceleration
-        if isinstance(f, KarnoppRevised):
-            net = f.stick_torque == "net"
-            kind = _jit.FRICTION_NET if net else _jit.FRICTION_APPLIED
-            band, K = f.band, f.static_level
-        else:
-            kind, band, K = _jit.FRICTION_SLIDING, 1.0, np.zeros(self.nv)
-        P = np.array([f.coulomb, f.viscous, K], dtype=float)  # type: ignore[union-attr]
+        kind, band, P = params
         model, data = self.model, self.model.createData()
         external, slow, zero = self.external, self.acceleration, self._zero
         nle, aba = pin.nonLinearEffects, pin.aba
@@ -297,8 +315,9 @@ class Plant:
                 status = _jit.BAD_SHAPE
             if status:
                 return slow(t, q, v, tau)
-            return aba(model, data, q, v, out)
+            return aba(model, data, q, v, out, *world)
 
+        world = ABA_WORLD
         accel.__doc__ = Plant.acceleration.__doc__
         return accel
 
