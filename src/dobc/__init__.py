@@ -13,6 +13,7 @@ from . import (
     trajectories,
     two_link,
 )
+from .batch import simulate_many
 from .controllers import (
     ComputedTorqueController,
     Controller,
@@ -87,6 +88,7 @@ __all__ = [
     "sensing",
     "sensing_study",
     "simulate",
+    "simulate_many",
     "sizing",
     "trajectories",
     "two_link",

@@ -289,6 +289,7 @@ class Simulator:
         sensing: Sensing | str | None = None,
         warn: bool = False,
         _stacklevel: int = 3,
+        _sampled: tuple | None = None,
     ) -> None:
         sensing = non_ideal(sensing)
         plant, duration, r0, q0, v0, bound, info = _prepare(
@@ -319,24 +320,14 @@ class Simulator:
         self._n_steps = round(duration / dt)
         N = self._n_steps + 1
         # the reference at every sample instant, up front: q_d, v_d go straight into the
-        # Result; a reference that turns non-finite ends the run there
-        self._qd, self._vd, self._ad = np.empty((N, nq)), np.empty((N, nv)), np.empty((N, nv))
-        self._qd[0], self._vd[0], self._ad[0] = r0
-        try:
-            for k in range(1, N):
-                self._qd[k], self._vd[k], self._ad[k] = reference(k * dt)
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, InvalidParameterError):
-                raise
-            raise InvalidParameterError(
-                f"reference(t) at t = {k * dt:g} s must return (q_d, v_d, a_d) of sizes"
-                f" ({nq}, {nv}, {nv}): {exc}"
-            ) from exc
-        finite = np.isfinite(self._qd).all(1) & np.isfinite(self._vd).all(1)
-        finite &= np.isfinite(self._ad).all(1)
-        self._first_bad = int(np.argmin(finite)) if not finite.all() else N
+        # Result; a reference that turns non-finite ends the run there (a lockstep batch
+        # samples each reference once for all its runs: `_sampled`)
+        if _sampled is None or _sampled[0].shape[0] != N:
+            _sampled = _sample_reference(reference, r0, N, dt, nq, nv, plant.model)
+        self._qd, self._vd, self._ad, self._first_bad, amplitude = _sampled
+        self._sampled = _sampled  # (what `dobc.simulate_many` reuses for the same reference)
         # what Result.verdict judges the error against: the whole reference's amplitude
-        info["reference_amplitude"] = _reference_amplitude(plant.model, self._qd[: self._first_bad])
+        info["reference_amplitude"] = list(amplitude)
         controller.reset(q0, v0, dhat0)
         self._noise = plant.sensor_noise
         #: The `Sensing` of the run (None: ideal).
@@ -520,6 +511,26 @@ class Simulator:
             return qm, v + rng.normal(0.0, sv, nv)
 
         return measure
+
+
+def _sample_reference(reference, r0, N: int, dt: float, nq: int, nv: int, model) -> tuple:
+    """(q_d, v_d, a_d) at the N sample instants k dt, the first k where one is not
+    finite (N if none) and the amplitude of the finite part (`_reference_amplitude`)."""
+    qd, vd, ad = np.empty((N, nq)), np.empty((N, nv)), np.empty((N, nv))
+    qd[0], vd[0], ad[0] = r0
+    try:
+        for k in range(1, N):
+            qd[k], vd[k], ad[k] = reference(k * dt)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InvalidParameterError):
+            raise
+        raise InvalidParameterError(
+            f"reference(t) at t = {k * dt:g} s must return (q_d, v_d, a_d) of sizes"
+            f" ({nq}, {nv}, {nv}): {exc}"
+        ) from exc
+    finite = np.isfinite(qd).all(1) & np.isfinite(vd).all(1) & np.isfinite(ad).all(1)
+    first_bad = int(np.argmin(finite)) if not finite.all() else N
+    return qd, vd, ad, first_bad, tuple(_reference_amplitude(model, qd[:first_bad]))
 
 
 def _classify(q, v, ctrl, tau, a, bound, names) -> str:

@@ -1,0 +1,370 @@
+"""Many sampled runs of one plant, stepped in lockstep: `simulate_many`.
+
+A robustness study is many short runs of the same sampled plant under different
+controllers. Run one at a time, a control period is a few dozen small Pinocchio calls
+and the Python around each. In lockstep, every run ("lane") of the batch is at the same
+period: the plant's RK4 stages are one ABA call for every lane
+(``pinocchio.abaInParallel``) and one compiled call (`dobc._lanes`), the controllers'
+equations one compiled call (`dobc.equations.lockstep_kernel`, each lane the
+`dobc.equations.step_kernel` its controller runs alone), the record one more; only
+M_n, C_n, G_n stay a Pinocchio call per lane. A run that diverges leaves the batch at
+its own period; the others go on.
+
+Each lane computes what `dobc.simulate` computes for its run — the same operations on
+the same numbers — so the `Result`\\ s are those of N `simulate` calls bit for bit
+(tests/test_batch.py checks every law and observer, with friction, an external torque
+and torque limits, to 0 difference; the promise is 1e-12). What the lockstep does not
+take runs through `simulate`, one run after another, in the same call: a plant that is
+not a `dobc.Plant` (MuJoCo), continuous joints (nq ≠ nv), sensor noise or a non-ideal
+`dobc.Sensing`, a friction model of your own, a controller with a law of its own or
+without the compiled step (numba not installed, ``DOBC_BACKEND=numpy``).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from . import _jit, _lanes
+from . import equations as eq
+from ._crba import _crba_in_data
+from ._run import _diverged, _prepare
+from .controllers import Controller
+from .errors import InvalidParameterError
+from .plant import Plant
+from .results import Result
+from .robot import RobotModel
+from .sensing import Sensing, non_ideal
+from .simulate import ReferenceLike, Simulator, _sampling, _warn_stability, simulate
+
+__all__ = ["simulate_many"]
+
+
+def simulate_many(
+    plant: Plant | RobotModel,
+    controllers: Sequence[Controller],
+    reference: ReferenceLike | Sequence[ReferenceLike],
+    duration: float,
+    *,
+    dt: float = 1e-3,
+    substeps: int | None = None,
+    q0: np.ndarray | None = None,
+    v0: np.ndarray | None = None,
+    dhat0: np.ndarray | None = None,
+    velocity_bound: float | np.ndarray | None = None,
+    sensing: Sensing | str | Sequence[Sensing | str | None] | None = None,
+) -> list[Result]:
+    """N sampled runs of ``plant``, one a controller, stepped in lockstep; the N `Result`\\ s
+    of ``simulate(plant, controllers[i], reference[i], duration, mode="sampled", ...)``.
+
+    Parameters
+    ----------
+    plant
+        The true plant every run drives (one model: the batch shares its ABA).
+    controllers
+        N controllers (laws, observers, gains and nominal models may differ). The same
+        object may appear more than once; each controller's own state is left as it was.
+    reference
+        One reference for every run, or N (a `dobc.trajectories.Trajectory` or any
+        callable t ↦ (q_d, v_d, a_d)).
+    duration, dt, substeps, velocity_bound
+        As `dobc.simulate`'s sampled mode, for every run.
+    q0, v0, dhat0
+        The initial state: None (each run's default, on its reference), one vector for
+        every run, or an N × n array.
+    sensing
+        One `dobc.Sensing` (or a preset's name, or None: ideal) for every run, or N.
+
+    Each run stops on its own: a run that diverges returns what it recorded, its
+    ``reason`` and ``diverged=True``, as `simulate` would. Each controller's
+    `dobc.gains.stability_warnings` at ``dt`` are emitted once per distinct message.
+    """
+    if isinstance(controllers, Controller | str) or not isinstance(controllers, Sequence):
+        raise InvalidParameterError(
+            f"controllers must be a sequence of dobc Controllers, got {type(controllers).__name__}"
+        )
+    ctrls = list(controllers)
+    N = len(ctrls)
+    if N == 0:
+        raise InvalidParameterError("controllers is empty: give at least one Controller")
+    for i, c in enumerate(ctrls):
+        if not isinstance(c, Controller):
+            raise InvalidParameterError(
+                f"controllers[{i}] must be a dobc Controller, got {type(c).__name__}"
+            )
+    refs = _per_run(reference, N, "reference", lambda r: callable(r))
+    sensings = _per_run(sensing, N, "sensing", lambda s: s is None or isinstance(s, Sensing | str))
+    sensings = [non_ideal(s) for s in sensings]
+    if isinstance(plant, RobotModel):
+        plant = Plant(plant)
+    starts = [_rows(x, N, name) for x, name in ((q0, "q0"), (v0, "v0"), (dhat0, "dhat0"))]
+    # the checks of `simulate` for each run (sizes, references, initial states), once
+    preps = [
+        _prepare(plant, c, refs[i], duration, starts[0][i], starts[1][i], velocity_bound, "sampled")
+        for i, c in enumerate(ctrls)
+    ]
+    duration = preps[0][1]
+    dt, _ = _sampling(dt, substeps, duration)
+    lockstep = isinstance(plant, Plant) and _lanes.supported(plant) and _lanes.batch_supported()
+    lanes = [
+        i
+        for i, c in enumerate(ctrls)
+        if lockstep and sensings[i] is None and plant.sensor_noise is None
+        and c._kernel.lane is not None
+    ]  # fmt: skip
+    results: list[Result | None] = [None] * N
+    alone = [i for i in range(N) if i not in set(lanes)]
+    kw = {"dt": dt, "substeps": substeps, "velocity_bound": velocity_bound}
+    for i in alone:
+        results[i] = simulate(
+            plant, ctrls[i], refs[i], duration, mode="sampled", q0=preps[i][3], v0=preps[i][4],
+            dhat0=starts[2][i], sensing=sensings[i], **kw,
+        )  # fmt: skip
+    if lanes:
+        with warnings.catch_warnings(record=True) as caught:  # (as `simulate`, once each)
+            warnings.simplefilter("always")
+            for i in lanes:
+                _warn_stability(ctrls[i], dt, preps[i][3])
+            batch = _Lockstep(plant, [ctrls[i] for i in lanes], [refs[i] for i in lanes],
+                        [preps[i] for i in lanes], [starts[2][i] for i in lanes], dt,
+                              substeps)  # fmt: skip
+        _warn_once(caught)
+        for i, r in zip(lanes, batch.run(), strict=True):
+            results[i] = r
+    return results  # type: ignore[return-value]
+
+
+def _warn_once(caught: list) -> None:
+    """Each distinct warning of ``caught`` once, attributed to `simulate_many`'s caller."""
+    seen: set[tuple[type, str]] = set()
+    for w in caught:
+        key = (w.category, str(w.message))
+        if key not in seen:
+            seen.add(key)
+            warnings.warn(w.message, w.category, stacklevel=3)
+
+
+def _per_run(value: object, N: int, name: str, ok: Callable[[object], bool]) -> list:
+    """``value`` for each of N runs: one for all, or a sequence of N."""
+    if ok(value) and not (isinstance(value, Sequence) and not isinstance(value, str)):
+        return [value] * N
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        items = list(value)
+        if len(items) != N:
+            raise InvalidParameterError(
+                f"{name} must be one for every run or {N} (one a controller), got {len(items)}"
+            )
+        for i, x in enumerate(items):
+            if not ok(x):
+                raise InvalidParameterError(f"{name}[{i}] is not a valid {name}: {x!r}")
+        return items
+    raise InvalidParameterError(f"{name} must be one for every run or {N}, got {value!r}")
+
+
+def _rows(x: object, N: int, name: str) -> list:
+    """An initial-state argument for each of N runs: None, one vector, or N rows."""
+    if x is None:
+        return [None] * N
+    arr = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x
+    if arr.ndim == 2:
+        if arr.shape[0] != N:
+            raise InvalidParameterError(
+                f"{name} must be one vector or {N} rows (one a run), got shape {arr.shape}"
+            )
+        return list(arr)
+    return [x] * N
+
+
+class _Lockstep:
+    """The batch: lane j is run j of ``ctrls``, at period k with the others."""
+
+    def __init__(self, plant, ctrls, refs, preps, dhat0s, dt, substeps) -> None:
+        self.plant, self.ctrls, self.dt = plant, ctrls, dt
+        N, nv = len(ctrls), plant.nv
+        # the Simulator of each run: its checks, default substeps, sampled reference,
+        # info and reset controller, exactly as `simulate` builds it (its plant unused)
+        self.sims, tables = [], []
+        self._saved = [c.state for c in ctrls]
+        sampled: dict[int, tuple] = {}  # each distinct reference sampled once
+        for c, r, p, d0 in zip(ctrls, refs, preps, dhat0s, strict=True):
+            sim = Simulator(
+                plant, c, r, p[1], dt=dt, substeps=substeps, q0=p[3], v0=p[4], dhat0=d0,
+                velocity_bound=p[5], _stacklevel=5, _sampled=sampled.get(id(r)),
+            )  # fmt: skip
+            sampled[id(r)] = sim._sampled
+            self.sims.append(sim)
+            # the controller's table as its own step would start (a copy: the same
+            # controller may run more than one lane)
+            tables.append(tuple(x.copy() for x in c._kernel.lane(dt)))
+        sim0 = self.sims[0]
+        self.n_steps, self.substeps = sim0._n_steps, sim0.substeps
+        K = self.n_steps + 1
+        # the references, each distinct one once
+        index: dict[int, int] = {}
+        self.ref = np.array([index.setdefault(id(r), len(index)) for r in refs], np.int64)
+        uniq = [self.sims[int(np.flatnonzero(self.ref == u)[0])] for u in range(len(index))]
+        self.QD = np.ascontiguousarray(np.stack([s._qd for s in uniq]))
+        self.VD = np.ascontiguousarray(np.stack([s._vd for s in uniq]))
+        self.AD = np.ascontiguousarray(np.stack([s._ad for s in uniq]))
+        self.first_bad = np.array([s._first_bad for s in self.sims])
+        self.Ts, self.Ps, self.Fs, self.Ldt = (np.stack(x) for x in zip(*tables, strict=True))
+        self.has_obs = np.array([c.observer is not None for c in ctrls])
+        q0 = np.stack([p[3] for p in preps])
+        v0 = np.stack([p[4] for p in preps])
+        self.lanes = _lanes.Lanes(plant, dt, self.substeps, q0, v0)
+        # each lane's own Data (kept alive with the batch: the kernels read its memory)
+        self.datas = [(c.robot.model, c.robot.model.createData()) for c in ctrls]
+        self.views = [(d.M, d.C, d.g) for _, d in self.datas]
+        for M, C, G in self.views:  # the layout `dobc.equations.lane_matrix` reads
+            assert M.flags.f_contiguous and C.flags.f_contiguous and G.flags.contiguous
+        self.status = np.zeros(N, np.int64)
+        self.sat = np.zeros((N, nv), dtype=bool)
+        self.ids = np.arange(N, dtype=np.int64)
+        self.QV = np.zeros((N, K, 2 * nv))
+        self.REC = np.zeros((N, K, 6 * nv))
+        # the saturated joints (every lane's: a run without a limit drops them)
+        limited = any(s._sat is not None for s in self.sims)
+        self.SAT = np.zeros((N, K, nv), dtype=bool) if limited else None
+        self.rows = np.zeros(N, dtype=int)
+        self.reason = [""] * N
+        self.limit = plant.torque_limit
+        k = _jit.lanes()
+        assert k is not None
+        self.kern = k
+        self._models()
+
+    def _models(self) -> None:
+        """Per lane: its state views, and a Pinocchio ``Data`` of its nominal model whose
+        M_n, C_n, G_n the compiled kernels read in place (their addresses: ``MCG``)."""
+        S = self.lanes.S
+        self.items = []
+        for j, i in enumerate(self.ids):
+            model, data = self.datas[i]
+            self.items.append((S[j, 0], S[j, 1], model, data))
+        self.MCG = np.array(
+            [[x.ctypes.data for x in self.views[i]] for i in self.ids], dtype=np.intp
+        ).reshape(-1, 3)
+        self.MCG.flags.writeable = False
+
+    # ------------------------------------------------------------------
+    def run(self) -> list[Result]:
+        try:
+            self._loop()
+            return [self._result(i) for i in range(len(self.ctrls))]
+        finally:  # the runs drove the controllers' own steps only on fallback: restore
+            for c, x in zip(self.ctrls, self._saved, strict=True):
+                c.state = x
+
+    def _finish(self, lanes: list[int], k: int, rows: int, reasons: list[str]) -> None:
+        """End the runs of ``lanes`` at period k with ``rows`` recorded."""
+        for j, why in zip(lanes, reasons, strict=True):
+            i = int(self.ids[j])
+            self.rows[i] = rows
+            self.reason[i] = f"t = {k * self.dt:.6g} s: {why}" if why else ""
+        keep = np.array([j for j in range(len(self.ids)) if j not in set(lanes)], dtype=int)
+        for name in ("status", "sat", "ids", "Ts", "Ps", "Fs", "Ldt"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
+        self.lanes.keep(keep)
+        self._models()
+
+    def _loop(self) -> None:
+        L, kern, dt = self.lanes, self.kern, self.dt
+        crba, coriolis = _crba_in_data(), pin.computeCoriolisMatrix
+        gravity = pin.computeGeneralizedGravity
+        plant = self.plant
+        limit = np.zeros(plant.nv) if self.limit is None else self.limit
+        has_limit = self.limit is not None
+        bound = self.sims[0]._bound
+        v_safe = float(np.min(bound)) ** 2
+        names = plant.robot.joint_names
+        lockstep, actuate, record = kern["lockstep"], kern["actuate"], kern["record"]
+        next_bad = int(self.first_bad.min())
+        for k in range(self.n_steps + 1):
+            if k >= next_bad:  # a reference that turned non-finite ends its runs
+                bad = [j for j in range(len(self.ids)) if self.first_bad[self.ids[j]] <= k]
+                self._finish(bad, k, k, ["non-finite reference"] * len(bad))
+                if not len(self.ids):
+                    return
+                next_bad = int(self.first_bad[self.ids].min())
+            for q, v, model, data in self.items:
+                crba(model, data, q)
+                coriolis(model, data, q, v)
+                gravity(model, data, q)
+            ref = self.ref[self.ids]
+            status, Ts = self.status, self.Ts
+            lockstep(k, ref, L.S, self.QD, self.VD, self.AD, self.MCG, Ts, self.Ps, self.Fs,
+                     status)  # fmt: skip
+            actuate(Ts, self.Fs, self.Ldt, limit, has_limit, status, L.tau, self.sat)
+            finite = status == eq.OK
+            for j in np.flatnonzero(~finite):  # what the run alone does then: its controller
+                finite[j] = self._alone(j, k, limit if has_limit else None)
+            a = L.acceleration(k * dt)
+            V = L.S[:, 1]
+            vv = np.einsum("ij,ij->i", V, V)
+            ended, why = [], []
+            for j in np.flatnonzero(~finite | (vv > v_safe * (1 - 1e-9))):
+                v = L.S[j, 1]
+                if finite[j] and v.dot(v) <= v_safe:  # (the run alone's exact test)
+                    continue
+                x = Ts[j, eq._Z] if self.has_obs[self.ids[j]] else np.zeros(0)
+                reason = _diverged(L.S[j, 0], v, x, bound, names)
+                if not reason and not (np.all(np.isfinite(L.tau[j])) and np.all(np.isfinite(a[j]))):
+                    reason = "non-finite torque"
+                if reason:
+                    ended.append(int(j))
+                    why.append(reason)
+            if ended:
+                self._finish(ended, k, k, why)
+                if not len(self.ids):
+                    return
+                a = L.a
+                Ts = self.Ts
+            record(k, self.ids, L.S, a, self.MCG, Ts, self.QV, self.REC)
+            if self.SAT is not None:
+                self.SAT[self.ids, k] = self.sat
+            if k == self.n_steps:
+                self._finish(list(range(len(self.ids))), k, k + 1, [""] * len(self.ids))
+                return
+            L.advance(k * dt)
+
+    def _alone(self, j: int, k: int, limit: np.ndarray | None) -> bool:
+        """Lane j at period k as the run alone does it when its compiled step did not
+        give a finite verdict: the controller's own step (non-strict) on the lane's
+        table, the plant's limit and `Controller.applied`; True if the step was finite."""
+        i = int(self.ids[j])
+        ctrl = self.ctrls[i]
+        T = ctrl._kernel.lane(self.dt)[0]
+        copyto = np.copyto
+        copyto(T, self.Ts[j])
+        r = self.ref[i]
+        L = self.lanes
+        q, v = L.S[j, 0].copy(), L.S[j, 1].copy()
+        finite = ctrl.step(q, v, self.QD[r, k], self.VD[r, k], self.AD[r, k], self.dt, False)
+        finite = finite is not None
+        out = ctrl.output
+        u = out.tau
+        sat = np.zeros(ctrl.nv, dtype=bool)
+        if out.saturated is not None:
+            sat |= out.saturated
+        if limit is not None:
+            clipped_u = self.plant.saturate(u)
+            clipped = np.not_equal(clipped_u, u)
+            if clipped.any():
+                ctrl.applied(clipped_u)
+            sat |= clipped
+        copyto(self.Ts[j], T)
+        copyto(L.tau[j], out.tau)
+        self.sat[j] = sat
+        return finite
+
+    def _result(self, i: int) -> Result:
+        sim, n = self.sims[i], int(self.rows[i])
+        sim._qv, sim._rec = self.QV[i], self.REC[i]
+        if sim._sat is not None:
+            sim._sat = self.SAT[i]
+        sim._n, sim._done = n, True
+        sim.diverged, sim.reason = bool(self.reason[i]), self.reason[i]
+        return sim.result()
