@@ -166,7 +166,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     try:
         outcome = sweep.run(
             study, args.out, workers=args.workers, scheduler=args.scheduler,
-            resume=args.resume, progress=progress,
+            resume=args.resume, progress=progress, lockstep=not args.per_run,
         )  # fmt: skip
     except KeyboardInterrupt:
         if bar is not None:

@@ -296,6 +296,12 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
         "--resume", action="store_true", help="continue the study in DIR, skipping recorded runs"
     )
     swp.add_argument(
+        "--per-run",
+        action="store_true",
+        help="simulate each run alone (one task a run) instead of a sample's runs in lockstep"
+        " (dobc.simulate_many): the same rows but for wall_time_s, several times slower",
+    )
+    swp.add_argument(
         "--plant",
         choices=_PLANTS,
         help="engine of the true plants: pinocchio or mujoco (default: the config's plant,"

@@ -49,7 +49,7 @@ from typing import Any
 from .. import _io
 from ..errors import InvalidParameterError
 from .backends import _connect, _dask_rows, _local_rows, _Unreturned, check_scheduler
-from .runs import _check_robot, run_row
+from .runs import _check_robot, run_row, run_rows, tasks
 from .store import (
     _OUTPUT_FILES,
     _RUNS,
@@ -95,6 +95,7 @@ __all__ = [
     "read_runs",
     "run",
     "run_row",
+    "run_rows",
     "scenario",
     "summarize",
 ]
@@ -143,6 +144,7 @@ def run(
     scheduler: str | None = None,
     resume: bool = False,
     progress: Callable[[SweepProgress], None] | None = None,
+    lockstep: bool = True,
 ) -> SweepOutcome:
     """Run ``study``, appending each row to ``out/runs.csv`` as it finishes.
 
@@ -152,9 +154,16 @@ def run(
     ``runs.csv`` is refused. A KeyboardInterrupt (also one raised by ``progress``)
     stops the workers and propagates, with ``runs.csv`` whole.
 
+    ``lockstep``: a task is the runs of one sample, stepped together by
+    `dobc.simulate_many` (the default); False runs each run alone (`simulate`, one task a
+    run): the same rows but for ``wall_time_s``, which in lockstep is the batch's wall time
+    shared among its runs.
+
     The local workers are 'spawn'ed: a script that calls `run` must do so under
     ``if __name__ == "__main__":`` (each worker imports the script's module).
     """
+    if not isinstance(lockstep, bool):
+        raise InvalidParameterError(f"lockstep must be True or False, got {lockstep!r}")
     if not isinstance(study, Study):
         raise InvalidParameterError(f"study must be a dobc.sweep.Study, got {type(study).__name__}")
     if scheduler is not None:
@@ -169,19 +178,19 @@ def run(
     _check_robot(study)
     client = _connect(scheduler) if scheduler is not None else None  # before any file
     try:
-        return _run(study, out, workers, client, resume, progress)
+        return _run(study, out, workers, client, resume, progress, lockstep)
     finally:
         if client is not None:
             client.close()
 
 
-def _run(study, out, workers, client, resume, progress) -> SweepOutcome:
+def _run(study, out, workers, client, resume, progress, lockstep) -> SweepOutcome:
     out_dir = _io.output_dir(out)
     with _exclusive(out_dir):
-        return _run_locked(study, out_dir, workers, client, resume, progress)
+        return _run_locked(study, out_dir, workers, client, resume, progress, lockstep)
 
 
-def _run_locked(study, out_dir, workers, client, resume, progress) -> SweepOutcome:
+def _run_locked(study, out_dir, workers, client, resume, progress, lockstep) -> SweepOutcome:
     runs_path, study_path = out_dir / _RUNS, out_dir / _STUDY
     if resume and study_path.exists():
         _check_same_study(study_path, study)
@@ -212,9 +221,11 @@ def _run_locked(study, out_dir, workers, client, resume, progress) -> SweepOutco
         report(None)
         if todo:
             rows = (
-                _dask_rows(client, study, todo)
+                _dask_rows(client, study, todo, lockstep)
                 if client is not None
-                else _local_rows(study, todo, min(workers, len(todo)))
+                else _local_rows(
+                    study, todo, min(workers, len(tasks(study, todo, lockstep))), lockstep
+                )
             )
             with contextlib.closing(rows):
                 for item in rows:

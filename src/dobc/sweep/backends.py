@@ -1,11 +1,13 @@
 """Where a sweep's runs execute: a local process pool or a ``dask.distributed`` cluster.
 
-Both give the rows of `run_row` as they finish, in completion order, and a run whose
-result never came back (its worker died) as `_Unreturned`. Local (`_local_rows`):
-'spawn'ed worker processes that ignore Ctrl-C (the parent stops them) and end when
-their parent dies (`_worker_init`: ``PR_SET_PDEATHSIG`` on Linux, an orphan watchdog
-everywhere). Dask (`_dask_rows`): one task a run on the scheduler `_connect` reached,
-whose address `check_scheduler` checked first.
+Both run the tasks of `dobc.sweep.runs.tasks` — a sample's runs in lockstep
+(`run_rows`), or one run each (``lockstep=False``: `run_row`) — and give their rows as
+they finish, in completion order, and each run whose result never came back (its worker
+died) as `_Unreturned`. Local (`_local_rows`): 'spawn'ed worker processes that ignore
+Ctrl-C (the parent stops them) and end when their parent dies (`_worker_init`:
+``PR_SET_PDEATHSIG`` on Linux, an orphan watchdog everywhere). Dask (`_dask_rows`): one
+Dask task a sweep task on the scheduler `_connect` reached, whose address
+`check_scheduler` checked first.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import InvalidParameterError
-from .runs import run_row
+from .runs import run_task, tasks
 from .study import Study
 
 _CONNECT_TIMEOUT_S = 5.0  # [s]
@@ -95,41 +97,45 @@ def _worker_init(parent: int | None = None) -> None:
     threading.Thread(target=watch, name="dobc-orphan-watch", daemon=True).start()
 
 
-def _local_rows(study: Study, ids: Sequence[int], workers: int) -> Iterator[dict | _Unreturned]:
-    """Rows from a process pool, as they finish.
+def _local_rows(
+    study: Study, ids: Sequence[int], workers: int, lockstep: bool = True
+) -> Iterator[dict | _Unreturned]:
+    """Rows from a process pool, as their tasks finish.
 
     'spawn' workers start from a fresh interpreter, never a fork of this one (which
     may hold Pinocchio objects, a progress-bar thread or a BLAS thread pool), the same
-    on Linux, macOS and Windows. Runs go one a task, at most 2 × workers in flight:
-    the per-task cost of the pool (≈ 0.2 ms, a pickled study and row) is far below a
-    run's (≈ 0.1–1 s), so chunking would buy nothing and lose a whole chunk to a crash.
+    on Linux, macOS and Windows. At most 2 × workers tasks in flight: the per-task cost
+    of the pool (≈ 0.2 ms, a pickled study and rows) is far below a task's (a run,
+    ≈ 0.1–1 s, or a sample's batch), and a crash loses the rows of its task only.
     """
     ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
     )
-    pending: dict[Future, int] = {}
-    todo = iter(ids)
+    pending: dict[Future, list[int]] = {}
+    todo = iter(tasks(study, ids, lockstep))
     finished = False
     try:
         while True:
             while len(pending) < 2 * workers:
-                rid = next(todo, None)
-                if rid is None:
+                batch = next(todo, None)
+                if batch is None:
                     break
-                pending[pool.submit(run_row, study, rid)] = rid
+                pending[pool.submit(run_task, study, batch, lockstep)] = batch
             if not pending:
                 break
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
-                rid = pending.pop(fut)
+                batch = pending.pop(fut)
                 try:
-                    yield fut.result()
+                    rows = fut.result()
                 except BrokenProcessPool as exc:
                     raise RuntimeError(
-                        f"a worker process died while running (run {rid} or one beside it):"
-                        f" {exc}; the rows recorded so far are kept, --resume continues"
+                        f"a worker process died while running (runs {batch[0]}–{batch[-1]}"
+                        f" or ones beside them): {exc}; the rows recorded so far are kept,"
+                        " --resume continues"
                     ) from exc
+                yield from rows
         finished = True
     finally:
         if finished:
@@ -193,19 +199,22 @@ def _connect(scheduler: str) -> Any:
     return box[0]
 
 
-def _dask_rows(client: Any, study: Study, ids: Sequence[int]) -> Iterator[dict | _Unreturned]:
-    """Rows from a ``dask.distributed`` cluster, as they finish: one task a run, keyed
-    ``dobc-sweep-<study digest>-<call token>-<run id>`` (the token: a resumed sweep's
-    tasks must not meet the cancelled ones of the run it resumes, which the scheduler may
-    still hold under the same key); the study is scattered once, not sent with
-    every task. At most `_DASK_WINDOW` tasks wait on the scheduler at a time (its cost
-    grows with the tasks it holds; 10⁴ keep a thousand workers busy). A task that fails
-    (its worker died: run_row itself never raises) is `_Unreturned`: not recorded, so that
-    ``--resume`` runs it again."""
+def _dask_rows(
+    client: Any, study: Study, ids: Sequence[int], lockstep: bool = True
+) -> Iterator[dict | _Unreturned]:
+    """Rows from a ``dask.distributed`` cluster, as their tasks finish: one Dask task a
+    sweep task (`tasks`: a sample's runs, or one run), keyed
+    ``dobc-sweep-<study digest>-<call token>-<first run id>`` (the token: a resumed
+    sweep's tasks must not meet the cancelled ones of the run it resumes, which the
+    scheduler may still hold under the same key); the study is scattered once, not sent
+    with every task. At most `_DASK_WINDOW` tasks wait on the scheduler at a time (its
+    cost grows with the tasks it holds; 10⁴ keep a thousand workers busy). A task that
+    fails (its worker died: run_rows itself never raises) gives its runs as
+    `_Unreturned`: not recorded, so that ``--resume`` runs them again."""
     from distributed import as_completed
 
-    pending: dict[str, tuple[Any, int]] = {}
-    todo = iter(ids)
+    pending: dict[str, tuple[Any, list[int]]] = {}
+    todo = iter(tasks(study, ids, lockstep))
     token = uuid.uuid4().hex[:8]
     try:
         [study_f] = client.scatter([study])
@@ -214,20 +223,21 @@ def _dask_rows(client: Any, study: Study, ids: Sequence[int]) -> Iterator[dict |
         def top_up() -> None:
             batch = list(itertools.islice(todo, _DASK_WINDOW - len(pending)))
             if batch:
-                keys = [f"dobc-sweep-{study.digest}-{token}-{rid}" for rid in batch]
-                futures = client.map(run_row, [study_f] * len(batch), batch, key=keys)
-                pending.update((f.key, (f, rid)) for f, rid in zip(futures, batch, strict=True))
+                keys = [f"dobc-sweep-{study.digest}-{token}-{b[0]}" for b in batch]
+                n = len(batch)
+                futures = client.map(run_task, [study_f] * n, batch, [lockstep] * n, key=keys)
+                pending.update((f.key, (f, b)) for f, b in zip(futures, batch, strict=True))
                 queue.update(futures)
 
         top_up()
         for fut in queue:
-            _, rid = pending.pop(fut.key)
+            _, runs = pending.pop(fut.key)
             try:
-                row: dict | _Unreturned = fut.result()
-            except (Exception, asyncio.CancelledError) as exc:  # a dead worker: not the run's
-                row = _Unreturned(rid, f"{type(exc).__name__}: {exc}")
+                rows: list[dict | _Unreturned] = list(fut.result())
+            except (Exception, asyncio.CancelledError) as exc:  # a dead worker: not the runs'
+                rows = [_Unreturned(rid, f"{type(exc).__name__}: {exc}") for rid in runs]
             fut.release()
-            yield row
+            yield from rows
             if len(pending) < _DASK_WINDOW // 2:
                 top_up()
     finally:
