@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from dobc import _jit, bench
+from dobc import _bench_lockstep, _jit, bench
 
 ROBOT_KEYS = {
     "robot",
@@ -57,6 +57,10 @@ def test_bench_on_two_link_gives_the_schema_and_a_table():
         assert list(lat) == ["p50", "p99", "p99.9", "max"]
         assert 0 < lat["p50"] <= lat["p99"] <= lat["p99.9"] <= lat["max"], (what, lat)
     assert "| two_link | 2 | step |" in table and "| two_link | 2 | floor |" in table
+    if _bench_lockstep.available():  # many runs in lockstep: per run-period, beside (c), (d)
+        lk = res.lockstep
+        assert lk["runs"] == 4 and _positive(lk["lockstep_us"]) and _positive(lk["aba_parallel_us"])
+        assert "Many runs in lockstep" in table and "| two_link | 2 | 4 |" in table
     if _jit.kernel() is not None:  # the compiled steps, and the numpy ones beside them
         assert res.backend == "numba" and "numba arithmetic" in table
         assert list(res.numpy_controller_step_us) == CONTROLLER_KEYS

@@ -24,8 +24,9 @@ a shared machine the wall-clock ratios swing with the load; the CPU-time ratios 
 and ``realtime_factor``: simulated time over wall time of a whole `dobc.simulate` of
 that scenario at 1 kHz (reference sampling, setup and the `Result` included). The
 table adds what is not in the JSON: ``aba``, the same step with the friction of
-`dobc.scenarios.default_friction` (its ``nonLinearEffects`` and numpy per stage), and
-one sample of the reference.
+`dobc.scenarios.default_friction` (its ``nonLinearEffects`` and numpy per stage), one
+sample of the reference, and (`dobc._bench_lockstep`) the cost of a run-period when
+`dobc.simulate_many` steps many runs together, beside (c) and (d).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import _jit
+from . import _bench_lockstep, _jit
 from .compare import make_controller
 from .controllers import Controller
 from .errors import InvalidParameterError, SimulationError
@@ -116,6 +117,9 @@ class RobotBench:
     #: "controller_step_us", "numpy_controller_step_us", "subclass_step_us",
     #: "sim_step_us", "sim_floor_us"
     cpu_us: dict = field(default_factory=dict)
+    #: `dobc._bench_lockstep.figures`: (e) per run-period in lockstep and the parallel
+    #: ABA per state, wall and CPU [µs] (empty without the lockstep)
+    lockstep: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     @property
@@ -266,6 +270,8 @@ def bench_robot(
     repeats: int = 21,
     latency_calls: int = 20_000,
     robot: RobotModel | None = None,
+    lockstep_runs: int = _bench_lockstep.LOCKSTEP_RUNS,
+    lockstep_periods: int = 500,
 ) -> RobotBench:
     """The figures of one robot (a name or URDF path, as `dobc.scenarios.load_robot`)."""
     dt = CONTROL_PERIOD
@@ -348,6 +354,11 @@ def bench_robot(
         raise SimulationError(_diverged_message(spec, result.reason))
 
     aba_calls = 4 * substeps
+    # many runs of that controller and plant in lockstep (a sweep's path)
+    lockstep = _bench_lockstep.figures(
+        [make_controller(*SIM_CONTROLLER, nominal, dt) for _ in range(lockstep_runs)],
+        true, reference, dt, lockstep_periods, 3,
+    )  # fmt: skip
     return RobotBench(
         robot=robot_label(spec),
         nv=nominal.nv,
@@ -376,6 +387,7 @@ def bench_robot(
             "sim_step_us": cpu["sim"],
             "sim_floor_us": cpu["floor"] + aba_calls * cpu["aba"],
         },
+        lockstep=lockstep,
         extra={
             "substeps": substeps,
             "fast_path": {k: c.backend != "python" for k, c in controllers.items()},
@@ -407,7 +419,9 @@ def bench(
         robot.perturbed(mass_scale=1.2)
     for spec, robot in loaded:
         _check_simulates(spec, robot)
-    kw = {"calls": 20, "sim_calls": 10, "repeats": 3, "latency_calls": 200} if quick else {}
+    kw: dict = {"calls": 20, "sim_calls": 10, "repeats": 3, "latency_calls": 200} if quick else {}
+    if quick:
+        kw.update(lockstep_runs=4, lockstep_periods=20)
     out = []
     for spec, robot in loaded:
         if progress:
@@ -541,6 +555,7 @@ def markdown(results: Sequence[RobotBench]) -> str:
                 + " | ".join(f"{t[n]:.2f} ({t[n] / r.floor_step_us:.2f}×)" for n in names)
                 + " |"
             )
+    lines += _bench_lockstep.table(results)
     if len(results) >= 2:
         lo, hi = min(results, key=lambda r: r.nv), max(results, key=lambda r: r.nv)
         worst = max(max(r.controller_ratios.values()) for r in (lo, hi))
