@@ -64,7 +64,9 @@ def friction_joint(vi, taui, nlei, wi, c1, c2, K, band, kind):  # pragma: no cov
         elif T < -K:
             T = -K
         r = vi / band
-        e = math.exp(-(r * r))
+        rr = r * r
+        # (past 746, exp(−rr) is 0.0 in floating point: the same value without the call)
+        e = math.exp(-rr) if not rr > 746.0 else 0.0
         d = d + (T - d) * e  # paper (53)
     return taui - (wi + d), e
 
@@ -92,37 +94,36 @@ def friction_kernel(v, tau, nle, w_ext, P, band, kind, out):  # pragma: no cover
 
 #: `stage_kernel`'s friction kind without friction (τ − w_ext alone).
 FRICTION_NONE = 3
-#: Rows of a lane's RK4 table (`stage_kernel`'s ``S``) and of its stage buffers (``B``).
+#: Rows of a lane's RK4 table (`stage_kernel`'s ``S``) and of its stage buffers (``B``:
+#: the stage state, τ − w, the acceleration, the applied τ, C v + G).
 S_Q, S_V, S_A1, S_A2, S_A3, S_A4 = range(6)
-B_Q, B_V, B_U, B_A = range(4)
+B_Q, B_V, B_U, B_A, B_TAU, B_NLE = range(6)
 #: `stage_kernel`'s steps: the friction again (fresh C v + G), the stage states 1–4, the
 #: end of a substep then stage 1 of the next, the end of the last substep.
 FRICTION_AGAIN, STAGE_1, STAGE_2, STAGE_3, STAGE_4, NEXT_SUBSTEP, END = range(7)
 
 
-def stage_kernel(which, S, B, TAU, w_ext, NLE, P, H, need):  # pragma: no cover - compiled
+def stage_kernel(which, S, B, w_ext, P, H, need, again):  # pragma: no cover - compiled
     """One step of classical RK4 (Nyström form) on every lane (run) of a plant: the
     acceleration the last ``aba`` gave (``B[B_A]``) into its row of the lane's table
     ``S`` [q, v, a₁, a₂, a₃, a₄], the next stage's state into ``B[B_Q]``, ``B[B_V]``
     (or the substep's end into q, v), and τ − w at that state into ``B[B_U]`` (the
-    input of the next ``aba``).
+    input of the next ``aba``), with τ the lane's ``B[B_TAU]``.
 
     ``H``: h/2, h²/4, h, h²/2, h²/6, h/6, h/3, the friction's band and kind. The stick
-    torque of `FRICTION_NET` needs C v + G at the stage state (``NLE``); the kernel uses
-    what ``NLE`` holds and sets ``need[j]`` = 1 where its stick weight is not 0.0 (for
-    those lanes the caller writes ``NLE`` and calls again with `FRICTION_AGAIN`, which
-    redoes only their friction). Returns how many lanes need it.
+    torque of `FRICTION_NET` needs C v + G at the stage state (``B[B_NLE]``); the kernel
+    uses what it holds and lists in ``need`` the lanes where its stick weight is not 0.0;
+    for those the caller writes C v + G and calls again with `FRICTION_AGAIN` and
+    ``again`` = their count, which redoes only their friction. Returns that count.
     """
     N, n = S.shape[0], S.shape[2]
     band, kind = H[7], int(H[8])
     count = 0
-    for j in range(N):
+    for jj in range(again if which == FRICTION_AGAIN else N):
+        j = need[jj] if which == FRICTION_AGAIN else jj
         X = S[j]
         qs, vs, u = B[B_Q, j], B[B_V, j], B[B_U, j]
-        if which == FRICTION_AGAIN:
-            if need[j] == 0:
-                continue
-        else:
+        if which != FRICTION_AGAIN:
             if which >= STAGE_2:  # the last aba's output: a₁ (stage 2) … a₄ (end)
                 row = which if which <= S_A4 else S_A4
                 for i in range(n):
@@ -148,7 +149,7 @@ def stage_kernel(which, S, B, TAU, w_ext, NLE, P, H, need):  # pragma: no cover 
             if which == END:
                 continue
         stick = 0.0
-        tau, nle = TAU[j], NLE[j]
+        tau, nle = B[B_TAU, j], B[B_NLE, j]
         for i in range(n):
             if kind == FRICTION_NONE:
                 u[i] = tau[i] - w_ext[i]
@@ -157,9 +158,9 @@ def stage_kernel(which, S, B, TAU, w_ext, NLE, P, H, need):  # pragma: no cover 
                     vs[i], tau[i], nle[i], w_ext[i], P[0, i], P[1, i], P[2, i], band, kind
                 )
                 stick = max(stick, e)
-        flag = 1 if (kind == FRICTION_NET and stick != 0.0 and which != FRICTION_AGAIN) else 0
-        need[j] = flag
-        count += flag
+        if kind == FRICTION_NET and stick != 0.0 and which != FRICTION_AGAIN:
+            need[count] = j
+            count += 1
     return count
 
 
@@ -264,7 +265,7 @@ def _compile(name: str, *, required: bool = False) -> Callable[..., int] | None:
         sig = i8(vec, vec, vec, vec, mat, f8, i8, out)
         fn = friction_kernel
     elif name == "stage":
-        sig = i8(i8, lanes3, lanes3, lanes2, vec, lanes2, mat, vec, ints)
+        sig = i8(i8, lanes3, lanes3, vec, mat, vec, ints, i8)
         fn = stage_kernel
     elif name == "products":
         sig = i8(mat, mat, vec, vec, table)
@@ -272,7 +273,8 @@ def _compile(name: str, *, required: bool = False) -> Callable[..., int] | None:
     elif name == "lockstep":
         iflags = types.Array(i8, 2, "C", readonly=True)
         addresses = types.Array(types.intp, 2, "C", readonly=True)
-        sig = i8(i8, ints, lanes3, lanes3, lanes3, lanes3, addresses, lanes3, lanes3, iflags, ints)
+        sig = i8(i8, ints, lanes3, lanes3, lanes3, lanes3, addresses, lanes3, lanes3, iflags, ints,
+                 f8, ints)  # fmt: skip
         fn = equations.lockstep_kernel
     elif name == "actuate":
         iflags = types.Array(i8, 2, "C", readonly=True)
@@ -281,7 +283,8 @@ def _compile(name: str, *, required: bool = False) -> Callable[..., int] | None:
         fn = equations.actuate_kernel
     else:  # "record"
         addresses = types.Array(types.intp, 2, "C", readonly=True)
-        sig = i8(i8, ints, lanes3, lanes2, addresses, lanes3, lanes3, lanes3)
+        sat2, sat3 = types.Array(types.boolean, 2, "C"), types.Array(types.boolean, 3, "C")
+        sig = i8(i8, ints, lanes3, lanes2, addresses, lanes3, lanes3, lanes3, sat2, sat3)
         fn = equations.record_kernel
     try:
         return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(fn)

@@ -57,33 +57,24 @@ class Lanes:
         kind, band, P = plant.friction_parameters()  # type: ignore[misc]
         self._P = P
         self._H = np.array([h / 2, h2 / 4, h, h2 / 2, h2 / 6, h / 6, h / 3, band, kind], float)
-        self._net = kind == _jit.FRICTION_NET
         self._h, self._substeps = h, substeps
         self._external = plant.external if plant.external_torque is not None else None
         self._zero = np.zeros(n)
-        self._t_ext, self._w_ext = None, self._zero
+        self._t_ext: float | None = None
+        self._w_ext = self._zero
         self._kernel = _jit.lanes()["stage"]  # type: ignore[index]
-        self._pool = pin.ModelPool(plant.model, 1) if batch_supported() else None
+        self._pool = pin.ModelPool(plant.model, 1) if batch_supported() and N > 1 else None
         self._alloc(N)
         self.S[:, 0], self.S[:, 1] = q0, v0
 
     def _alloc(self, N: int) -> None:
         n = self.n
         self.S = np.zeros((N, 6, n))
-        self._B = np.zeros((4, N, n))
-        self.tau = np.zeros((N, n))
-        self._nle = np.zeros((N, n))
+        self._B = np.zeros((6, N, n))
+        self.tau = self._B[_jit.B_TAU]
         self._need = np.zeros(N, dtype=np.int64)
-        self._views()
-
-    def _views(self) -> None:
-        B = self._B
-        self.a = B[_jit.B_A]
-        self._lane_views = [
-            (B[_jit.B_Q, j], B[_jit.B_V, j], B[_jit.B_U, j], B[_jit.B_A, j])
-            for j in range(B.shape[1])
-        ]
-        self._aba_args = (B[_jit.B_Q].T, B[_jit.B_V].T, B[_jit.B_U].T, B[_jit.B_A].T)
+        self.a = self._B[_jit.B_A]
+        self._stage = self._bind()
 
     @property
     def size(self) -> int:
@@ -92,35 +83,47 @@ class Lanes:
 
     def keep(self, lanes: np.ndarray) -> None:
         """Keep only ``lanes`` (indices, in that order): the others' runs have ended."""
-        S, B, tau, nle = self.S[lanes], self._B[:, lanes], self.tau[lanes], self._nle[lanes]
+        S, B = self.S[lanes], self._B[:, lanes]
         self._alloc(len(lanes))
-        self.S[:], self._B[:], self.tau[:], self._nle[:] = S, B, tau, nle
+        self.S[:], self._B[:] = S, B
 
     # ------------------------------------------------------------------
-    def _stage(self, which: int, t: float | None) -> None:
-        """One `dobc._jit.stage_kernel` step (the friction at time t), then, unless it
-        ends the period, the ABA of every lane."""
-        if self._external is None or t is None:
-            w = self._zero
-        elif t == self._t_ext:  # (stages 2 and 3 share their time: w_ext(t) once)
-            w = self._w_ext
-        else:
-            w = self._w_ext = self._external(t)
-            self._t_ext = t
-        kern, S, B, tau, nle, need = self._kernel, self.S, self._B, self.tau, self._nle, self._need
-        if kern(which, S, B, tau, w, nle, self._P, self._H, need) and self._net:
-            model, data = self.model, self._data
-            for j in np.flatnonzero(need):  # the stick torque's C v + G, where it counts
-                qs, vs, _, _ = self._lane_views[j]
-                nle[j] = pin.nonLinearEffects(model, data, qs, vs)
-            kern(_jit.FRICTION_AGAIN, S, B, tau, w, nle, self._P, self._H, need)
-        if which == _jit.END:
-            return
-        if S.shape[0] == 1:
-            qs, vs, u, a = self._lane_views[0]
-            np.copyto(a, pin.aba(self.model, self._data, qs, vs, u, *ABA_WORLD))
-        else:
-            pin.abaInParallel(1, self._pool, *self._aba_args)
+    def _bind(self):
+        """``stage(which, t)``: one `dobc._jit.stage_kernel` step (the friction at time
+        t), then, unless it ends the period, the ABA of every lane."""
+        kern, S, B, P, H, need = self._kernel, self.S, self._B, self._P, self._H, self._need
+        model, data, pool = self.model, self._data, self._pool
+        external, zero, me = self._external, self._zero, self
+        nle, aba, copyto = pin.nonLinearEffects, pin.aba, np.copyto
+        world, again, end = ABA_WORLD, _jit.FRICTION_AGAIN, _jit.END
+        lanes = [tuple(B[r, j] for r in range(6)) for j in range(S.shape[0])]
+        single = S.shape[0] == 1
+        qs0, vs0, u0, a0 = lanes[0][:4] if single else (None,) * 4
+        aba_args = tuple(B[r].T for r in (_jit.B_Q, _jit.B_V, _jit.B_U, _jit.B_A))
+        par = pin.abaInParallel if not single else None
+
+        def stage(which: int, t: float | None) -> None:
+            if external is None or t is None:
+                w = zero
+            elif t == me._t_ext:  # (stages 2 and 3 share their time: w_ext(t) once)
+                w = me._w_ext
+            else:
+                w = me._w_ext = external(t)
+                me._t_ext = t
+            count = kern(which, S, B, w, P, H, need, 0)
+            if count:  # the stick torque's C v + G, where it counts
+                for j in need[:count].tolist():
+                    qs, vs, _, _, _, h = lanes[j]
+                    copyto(h, nle(model, data, qs, vs))
+                kern(again, S, B, w, P, H, need, count)
+            if which == end:
+                return
+            if single:
+                copyto(a0, aba(model, data, qs0, vs0, u0, *world))
+            else:
+                par(1, pool, *aba_args)
+
+        return stage
 
     def acceleration(self, t: float) -> np.ndarray:
         """q̈ of every lane at its state under ``tau`` at time t (kept as the first RK4

@@ -192,7 +192,7 @@ class _Lockstep:
         for c, r, p, d0 in zip(ctrls, refs, preps, dhat0s, strict=True):
             sim = Simulator(
                 plant, c, r, p[1], dt=dt, substeps=substeps, q0=p[3], v0=p[4], dhat0=d0,
-                velocity_bound=p[5], _stacklevel=5, _sampled=sampled.get(id(r)),
+                velocity_bound=p[5], _stacklevel=5, _sampled=sampled.get(id(r)), _lane=True,
             )  # fmt: skip
             sampled[id(r)] = sim._sampled
             self.sims.append(sim)
@@ -221,6 +221,8 @@ class _Lockstep:
         for M, C, G in self.views:  # the layout `dobc.equations.lane_matrix` reads
             assert M.flags.f_contiguous and C.flags.f_contiguous and G.flags.contiguous
         self.status = np.zeros(N, np.int64)
+        self.flag = np.zeros(N, np.int64)  # the lanes the divergence test looks at
+        self.lane_ref = self.ref.copy()
         self.sat = np.zeros((N, nv), dtype=bool)
         self.ids = np.arange(N, dtype=np.int64)
         self.QV = np.zeros((N, K, 2 * nv))
@@ -265,7 +267,7 @@ class _Lockstep:
             self.rows[i] = rows
             self.reason[i] = f"t = {k * self.dt:.6g} s: {why}" if why else ""
         keep = np.array([j for j in range(len(self.ids)) if j not in set(lanes)], dtype=int)
-        for name in ("status", "sat", "ids", "Ts", "Ps", "Fs", "Ldt"):
+        for name in ("status", "flag", "sat", "ids", "lane_ref", "Ts", "Ps", "Fs", "Ldt"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
         self.lanes.keep(keep)
         self._models()
@@ -279,8 +281,10 @@ class _Lockstep:
         has_limit = self.limit is not None
         bound = self.sims[0]._bound
         v_safe = float(np.min(bound)) ** 2
+        v_check = v_safe * (1 - 1e-9)  # (the exact test of a run alone on those past it)
         names = plant.robot.joint_names
         lockstep, actuate, record = kern["lockstep"], kern["actuate"], kern["record"]
+        SAT = self.SAT if self.SAT is not None else np.zeros((0, 1, plant.nv), dtype=bool)
         next_bad = int(self.first_bad.min())
         for k in range(self.n_steps + 1):
             if k >= next_bad:  # a reference that turned non-finite ends its runs
@@ -293,21 +297,19 @@ class _Lockstep:
                 crba(model, data, q)
                 coriolis(model, data, q, v)
                 gravity(model, data, q)
-            ref = self.ref[self.ids]
-            status, Ts = self.status, self.Ts
-            lockstep(k, ref, L.S, self.QD, self.VD, self.AD, self.MCG, Ts, self.Ps, self.Fs,
-                     status)  # fmt: skip
+            status, Ts, flag = self.status, self.Ts, self.flag
+            flagged = lockstep(k, self.lane_ref, L.S, self.QD, self.VD, self.AD, self.MCG, Ts,
+                               self.Ps, self.Fs, status, v_check, flag)  # fmt: skip
             actuate(Ts, self.Fs, self.Ldt, limit, has_limit, status, L.tau, self.sat)
-            finite = status == eq.OK
-            for j in np.flatnonzero(~finite):  # what the run alone does then: its controller
-                finite[j] = self._alone(j, k, limit if has_limit else None)
+            finite = {}
+            for j in flag[:flagged].tolist():  # not finite: as the run alone, its controller
+                if status[j] != eq.OK:
+                    finite[j] = self._alone(j, k, limit if has_limit else None)
             a = L.acceleration(k * dt)
-            V = L.S[:, 1]
-            vv = np.einsum("ij,ij->i", V, V)
             ended, why = [], []
-            for j in np.flatnonzero(~finite | (vv > v_safe * (1 - 1e-9))):
+            for j in flag[:flagged].tolist():
                 v = L.S[j, 1]
-                if finite[j] and v.dot(v) <= v_safe:  # (the run alone's exact test)
+                if finite.get(j, True) and v.dot(v) <= v_safe:  # (the run alone's test)
                     continue
                 x = Ts[j, eq._Z] if self.has_obs[self.ids[j]] else np.zeros(0)
                 reason = _diverged(L.S[j, 0], v, x, bound, names)
@@ -320,11 +322,8 @@ class _Lockstep:
                 self._finish(ended, k, k, why)
                 if not len(self.ids):
                     return
-                a = L.a
-                Ts = self.Ts
-            record(k, self.ids, L.S, a, self.MCG, Ts, self.QV, self.REC)
-            if self.SAT is not None:
-                self.SAT[self.ids, k] = self.sat
+                a, Ts = L.a, self.Ts
+            record(k, self.ids, L.S, a, self.MCG, Ts, self.QV, self.REC, self.sat, SAT)
             if k == self.n_steps:
                 self._finish(list(range(len(self.ids))), k, k + 1, [""] * len(self.ids))
                 return

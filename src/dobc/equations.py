@@ -279,11 +279,14 @@ def lane_matrix(addresses, j, which, n):  # pragma: no cover - compiled code onl
     raise NotImplementedError("lane_matrix exists in compiled code only")
 
 
-def lockstep_kernel(k, ref, S, QD, VD, AD, MCG, Ts, Ps, Fs, status):  # pragma: no cover
+def lockstep_kernel(k, ref, S, QD, VD, AD, MCG, Ts, Ps, Fs, status, v_check, flag):  # pragma: no cover
     """`step_kernel` on every lane at period ``k``: the state S[j, 0], S[j, 1], the
     reference ``ref[j]``'s row k, M_n, C_n, G_n in the lane's Pinocchio ``Data`` (their
-    addresses: ``MCG[j]``); the verdict of each in ``status``."""
+    addresses: ``MCG[j]``); the verdict of each in ``status``. Returns how many lanes the
+    run's divergence test must look at — a step not `OK`, or Σ v² past ``v_check`` —
+    their indices first in ``flag``."""
     n = S.shape[2]
+    count = 0
     for j in range(S.shape[0]):
         r = ref[j]
         M, C = lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n)
@@ -291,7 +294,13 @@ def lockstep_kernel(k, ref, S, QD, VD, AD, MCG, Ts, Ps, Fs, status):  # pragma: 
         status[j] = step_kernel(
             S[j, 0], S[j, 1], QD[r, k], VD[r, k], AD[r, k], M, C, G, Ts[j], Ps[j], Fs[j]
         )
-    return OK
+        vv = 0.0
+        for i in range(n):
+            vv += S[j, 1, i] * S[j, 1, i]
+        if status[j] != OK or not vv <= v_check:
+            flag[count] = j
+            count += 1
+    return count
 
 
 def actuate_kernel(Ts, Fs, Ldt, limit, has_limit, status, TAU, SAT):  # pragma: no cover
@@ -325,10 +334,11 @@ def actuate_kernel(Ts, Fs, Ldt, limit, has_limit, status, TAU, SAT):  # pragma: 
     return OK
 
 
-def record_kernel(k, ids, S, A, MCG, Ts, QV, REC):  # pragma: no cover - compiled
-    """Row k of each lane's run: [q, v] into ``QV[ids[j], k]`` and the step's record
+def record_kernel(k, ids, S, A, MCG, Ts, QV, REC, sat, SAT):  # pragma: no cover - compiled
+    """Row k of each lane's run: [q, v] into ``QV[ids[j], k]``, the step's record
     [τ, d̂, E, G_n, M_n a, C_n v] (a: the plant's acceleration ``A[j]``) into
-    ``REC[ids[j], k]``."""
+    ``REC[ids[j], k]``, and the saturated joints ``sat[j]`` into ``SAT[ids[j], k]`` (if
+    ``SAT`` has a row a run)."""
     n = S.shape[2]
     for j in range(S.shape[0]):
         T = Ts[j]
@@ -341,6 +351,9 @@ def record_kernel(k, ids, S, A, MCG, Ts, QV, REC):  # pragma: no cover - compile
         for f in range(6):
             for i in range(n):
                 REC[r, k, f * n + i] = T[_TAU + f, i]
+        if SAT.shape[0] > r:
+            for i in range(n):
+                SAT[r, k, i] = sat[j, i]
     return OK
 
 

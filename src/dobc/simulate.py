@@ -290,6 +290,7 @@ class Simulator:
         warn: bool = False,
         _stacklevel: int = 3,
         _sampled: tuple | None = None,
+        _lane: bool = False,
     ) -> None:
         sensing = non_ideal(sensing)
         plant, duration, r0, q0, v0, bound, info = _prepare(
@@ -354,6 +355,8 @@ class Simulator:
         self._done = False
         self.diverged = False
         self.reason = ""
+        if _lane:
+            return  # (a lane of `dobc.simulate_many`: the batch steps it, not this object)
         if external:
             stepper = plant.start(dt, self._n_steps, q0, v0)
         else:
