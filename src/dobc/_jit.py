@@ -119,44 +119,44 @@ def stage_kernel(which, S, B, w_ext, P, H, need, again):  # pragma: no cover - c
     N, n = S.shape[0], S.shape[2]
     band, kind = H[7], int(H[8])
     count = 0
+    # (every element indexed in full: a view per lane would cost a reference count each)
     for jj in range(again if which == FRICTION_AGAIN else N):
         j = need[jj] if which == FRICTION_AGAIN else jj
-        X = S[j]
-        qs, vs, u = B[B_Q, j], B[B_V, j], B[B_U, j]
         if which != FRICTION_AGAIN:
             if which >= STAGE_2:  # the last aba's output: a₁ (stage 2) … a₄ (end)
                 row = which if which <= S_A4 else S_A4
                 for i in range(n):
-                    X[row, i] = B[B_A, j, i]
+                    S[j, row, i] = B[B_A, j, i]
             for i in range(n):
-                q, v = X[S_Q, i], X[S_V, i]
+                q, v = S[j, S_Q, i], S[j, S_V, i]
                 if which == STAGE_2:
-                    qs[i] = q + H[0] * v
-                    vs[i] = v + H[0] * X[S_A1, i]
+                    B[B_Q, j, i] = q + H[0] * v
+                    B[B_V, j, i] = v + H[0] * S[j, S_A1, i]
                 elif which == STAGE_3:
-                    qs[i] = q + H[0] * v + H[1] * X[S_A1, i]
-                    vs[i] = v + H[0] * X[S_A2, i]
+                    B[B_Q, j, i] = q + H[0] * v + H[1] * S[j, S_A1, i]
+                    B[B_V, j, i] = v + H[0] * S[j, S_A2, i]
                 elif which == STAGE_4:
-                    qs[i] = q + H[2] * v + H[3] * X[S_A2, i]
-                    vs[i] = v + H[2] * X[S_A3, i]
+                    B[B_Q, j, i] = q + H[2] * v + H[3] * S[j, S_A2, i]
+                    B[B_V, j, i] = v + H[2] * S[j, S_A3, i]
                 elif which >= NEXT_SUBSTEP:  # q⁺, v⁺; then (next substep) stage 1
-                    a1, a2, a3, a4 = X[S_A1, i], X[S_A2, i], X[S_A3, i], X[S_A4, i]
-                    X[S_Q, i] = q + H[2] * v + H[4] * a1 + H[4] * a2 + H[4] * a3
-                    X[S_V, i] = v + H[5] * a1 + H[6] * a2 + H[6] * a3 + H[5] * a4
-                    qs[i], vs[i] = X[S_Q, i], X[S_V, i]
+                    a1, a2, a3, a4 = S[j, S_A1, i], S[j, S_A2, i], S[j, S_A3, i], S[j, S_A4, i]
+                    qn = q + H[2] * v + H[4] * a1 + H[4] * a2 + H[4] * a3
+                    vn = v + H[5] * a1 + H[6] * a2 + H[6] * a3 + H[5] * a4
+                    S[j, S_Q, i], S[j, S_V, i] = qn, vn
+                    B[B_Q, j, i], B[B_V, j, i] = qn, vn
                 else:  # stage 1: the state itself
-                    qs[i], vs[i] = q, v
+                    B[B_Q, j, i], B[B_V, j, i] = q, v
             if which == END:
                 continue
         stick = 0.0
-        tau, nle = B[B_TAU, j], B[B_NLE, j]
         for i in range(n):
             if kind == FRICTION_NONE:
-                u[i] = tau[i] - w_ext[i]
+                B[B_U, j, i] = B[B_TAU, j, i] - w_ext[i]
             else:
-                u[i], e = friction_joint(
-                    vs[i], tau[i], nle[i], w_ext[i], P[0, i], P[1, i], P[2, i], band, kind
-                )
+                B[B_U, j, i], e = friction_joint(
+                    B[B_V, j, i], B[B_TAU, j, i], B[B_NLE, j, i], w_ext[i], P[0, i], P[1, i],
+                    P[2, i], band, kind,
+                )  # fmt: skip
                 stick = max(stick, e)
         if kind == FRICTION_NET and stick != 0.0 and which != FRICTION_AGAIN:
             need[count] = j

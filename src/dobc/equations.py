@@ -279,7 +279,9 @@ def lane_matrix(addresses, j, which, n):  # pragma: no cover - compiled code onl
     raise NotImplementedError("lane_matrix exists in compiled code only")
 
 
-def lockstep_kernel(k, ref, S, QD, VD, AD, MCG, Ts, Ps, Fs, status, v_check, flag):  # pragma: no cover
+def lockstep_kernel(  # pragma: no cover - compiled
+    k, ref, S, QD, VD, AD, MCG, Ts, Ps, Fs, status, v_check, flag
+):
     """`step_kernel` on every lane at period ``k``: the state S[j, 0], S[j, 1], the
     reference ``ref[j]``'s row k, M_n, C_n, G_n in the lane's Pinocchio ``Data`` (their
     addresses: ``MCG[j]``); the verdict of each in ``status``. Returns how many lanes the
@@ -307,50 +309,55 @@ def actuate_kernel(Ts, Fs, Ldt, limit, has_limit, status, TAU, SAT):  # pragma: 
     """What the drives of each lane whose step is `OK` apply: τ clipped at the plant's
     ``limit`` (as numpy's clip), the NDOB's state corrected for the clipped part as
     `Controller.applied` does (z += dt L (τ_applied − τ)) and τ set to it; ``SAT`` the
-    joints the controller's or the plant's limit clipped; ``TAU`` the τ applied."""
+    joints the controller's or the plant's limit clipped; ``TAU`` the τ applied.
+    (Here and below every element is indexed in full: a view per lane would cost a
+    reference count each.)"""
     n = Ts.shape[2]
     for j in range(Ts.shape[0]):
         if status[j] != OK:
             continue
-        T = Ts[j]
         clipped = False
         for i in range(n):
-            SAT[j, i] = Fs[j, _F_LIMIT] != 0 and T[_TAU, i] != T[_RAW, i]
-            c = T[_TAU, i]
+            SAT[j, i] = Fs[j, _F_LIMIT] != 0 and Ts[j, _TAU, i] != Ts[j, _RAW, i]
+            c = Ts[j, _TAU, i]
             if has_limit:
                 if c < -limit[i]:
                     c = -limit[i]
                 elif c > limit[i]:
                     c = limit[i]
-                if c != T[_TAU, i]:
+                if c != Ts[j, _TAU, i]:
                     clipped = True
                     SAT[j, i] = True
             TAU[j, i] = c
         if clipped:
             for i in range(n):
                 if Fs[j, _F_OBS] == NDOB:
-                    T[_Z, i] = T[_Z, i] + Ldt[j, i] * (TAU[j, i] - T[_TAU, i])
-                T[_TAU, i] = TAU[j, i]
+                    Ts[j, _Z, i] = Ts[j, _Z, i] + Ldt[j, i] * (TAU[j, i] - Ts[j, _TAU, i])
+                Ts[j, _TAU, i] = TAU[j, i]
     return OK
 
 
 def record_kernel(k, ids, S, A, MCG, Ts, QV, REC, sat, SAT):  # pragma: no cover - compiled
     """Row k of each lane's run: [q, v] into ``QV[ids[j], k]``, the step's record
-    [τ, d̂, E, G_n, M_n a, C_n v] (a: the plant's acceleration ``A[j]``) into
-    ``REC[ids[j], k]``, and the saturated joints ``sat[j]`` into ``SAT[ids[j], k]`` (if
-    ``SAT`` has a row a run)."""
+    [τ, d̂, E, G_n, M_n a, C_n v] (a: the plant's acceleration ``A[j]``; the sums of
+    `products_kernel`, in its order) into ``REC[ids[j], k]``, and the saturated joints
+    ``sat[j]`` into ``SAT[ids[j], k]`` (if ``SAT`` has a row a run)."""
     n = S.shape[2]
     for j in range(S.shape[0]):
-        T = Ts[j]
         M, C = lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n)
-        products_kernel(M, C, A[j], S[j, 1], T)
+        for i in range(n):
+            ma = cv = 0.0
+            for m in range(n):
+                ma += M[i, m] * A[j, m]
+                cv += C[i, m] * S[j, 1, m]
+            Ts[j, _MA, i], Ts[j, _CV, i] = ma, cv
         r = ids[j]
         for i in range(n):
             QV[r, k, i] = S[j, 0, i]
             QV[r, k, n + i] = S[j, 1, i]
         for f in range(6):
             for i in range(n):
-                REC[r, k, f * n + i] = T[_TAU + f, i]
+                REC[r, k, f * n + i] = Ts[j, _TAU + f, i]
         if SAT.shape[0] > r:
             for i in range(n):
                 SAT[r, k, i] = sat[j, i]
