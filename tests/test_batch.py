@@ -237,3 +237,14 @@ def test_a_sweep_in_lockstep_gives_the_rows_of_the_per_run_path(tmp_path):
     resumed = sweep.run(study, tmp_path / "c", workers=1, resume=True)
     assert resumed.new == study.n_runs - study.runs_per_sample - 7
     assert _rows(tmp_path / "c" / "runs.csv") == a
+
+
+def test_a_batch_too_large_to_record_is_refused_before_it_runs(monkeypatch):
+    """Each run within the recording limit, all of them together past it: refused with
+    how many controllers a call would fit."""
+    _need_lockstep()
+    robot = load_robot("two_link")
+    monkeypatch.setattr(dobc.limits, "MAX_RECORDED_BYTES", 2_000_000)
+    ctrls = [dobc.default_controller(robot, 1e-3) for _ in range(20)]
+    with pytest.raises(dobc.TooLargeError, match=r"batch of 20 runs.*at most \d+ here"):
+        dobc.simulate_many(robot, ctrls, exercising_reference(robot), 1.0)

@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from . import _jit, _lanes
+from . import _jit, _lanes, limits
 from . import equations as eq
 from ._crba import _crba_in_data
 from ._run import _diverged, _prepare
@@ -184,6 +184,7 @@ class _Lockstep:
     def __init__(self, plant, ctrls, refs, preps, dhat0s, dt, substeps) -> None:
         self.plant, self.ctrls, self.dt = plant, ctrls, dt
         N, nv = len(ctrls), plant.nv
+        limits.check_batch(N, round(preps[0][1] / dt) + 1, nv)  # (all its records at once)
         # the Simulator of each run: its checks, default substeps, sampled reference,
         # info and reset controller, exactly as `simulate` builds it (its plant unused)
         self.sims, tables = [], []

@@ -104,6 +104,20 @@ def check_run(
     return round(rows)
 
 
+def check_batch(runs: int, rows: int, nv: int) -> None:
+    """Refuse (`TooLargeError`) a lockstep batch (`dobc.simulate_many`) of ``runs`` runs
+    of ``rows`` rows each past `MAX_RECORDED_BYTES` of recorded arrays all together."""
+    memory = runs * rows * max(int(nv), 1) * _ROW_BYTES_PER_JOINT
+    if not allow_large() and not (memory <= MAX_RECORDED_BYTES):
+        raise TooLargeError(
+            f"the batch of {runs} runs would record {_g(rows)} rows of {int(nv)} joints each,"
+            f" about {memory / 1024**3:.3g} GiB, more than the limit of"
+            f" {MAX_RECORDED_BYTES / 1024**3:g} GiB (dobc.limits.MAX_RECORDED_BYTES); pass"
+            f" fewer controllers a call (at most {max(1, int(runs * MAX_RECORDED_BYTES // memory))}"
+            f" here), or {_HOW}"
+        )
+
+
 def check_sweep(runs: int, what: str = "the sweep") -> int:
     """``runs``, refused past `MAX_SWEEP_RUNS`."""
     if runs > MAX_SWEEP_RUNS and not allow_large():
