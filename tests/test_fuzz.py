@@ -569,6 +569,42 @@ def test_simulate_returns_a_result_or_refuses(mode, controller, duration, dt, q0
     assert result.diverged == bool(result.reason)
 
 
+@fuzz(60)
+@given(
+    duration=st.sampled_from([-1.0, 0.0, NAN, 1e-3, 5e-3, 0.02]),
+    dt=st.sampled_from([1e-3, 2.5e-3, 0.0, NAN]),
+    q0=st.one_of(st.none(), arrays(2, STATE)),
+    v0=st.one_of(st.none(), arrays(2, STATE)),
+    dhat0=st.one_of(st.none(), arrays(2, STATE)),
+    limit=st.sampled_from([None, 0.5, 50.0]),
+)
+def test_simulate_many_gives_what_simulate_gives_or_refuses(duration, dt, q0, v0, dhat0, limit):
+    """Every controller kind in one lockstep batch from random (finite and non-finite)
+    initial states, a plant limit or none: each Result is the lone `simulate`'s exactly
+    (runs that diverge at once included), or both refuse with a DOBCError."""
+    robot = two_link()
+    plant = dobc.Plant(robot, friction=dobc.scenarios.default_friction(robot), torque_limit=limit)
+    ctrls = [
+        compare.make_controller(c, "ndob" if c != "paper" else "paper", robot, 1e-3)
+        for c in ("paper", "damped_dob", "computed_torque", "pd_plus")
+    ]
+    ref = tr.Sinusoid(np.array([0.3, -0.2]), 0.2, 0.5)
+    kw = {"dt": dt, "q0": q0, "v0": v0, "dhat0": dhat0}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", dobc.DOBCStabilityWarning)
+        try:
+            alone = [dobc.simulate(plant, c, ref, duration, mode="sampled", **kw) for c in ctrls]
+        except dobc.DOBCError:
+            with pytest.raises(dobc.DOBCError):
+                dobc.simulate_many(plant, ctrls, ref, duration, **kw)
+            return
+        many = dobc.simulate_many(plant, ctrls, ref, duration, **kw)
+    for a, b in zip(alone, many, strict=True):
+        for f in ("q", "v", "tau", "d", "dhat", "E"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+        assert (a.diverged, a.reason, a.verdict) == (b.diverged, b.reason, b.verdict)
+
+
 # ---------------------------------------------------- (7) friction and Result files
 @fuzz(150)
 @given(

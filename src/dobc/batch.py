@@ -128,9 +128,10 @@ def simulate_many(
             warnings.simplefilter("always")
             for i in lanes:
                 _warn_stability(ctrls[i], dt, preps[i][3])
-            batch = _Lockstep(plant, [ctrls[i] for i in lanes], [refs[i] for i in lanes],
-                        [preps[i] for i in lanes], [starts[2][i] for i in lanes], dt,
-                              substeps)  # fmt: skip
+            batch = _Lockstep(
+                plant, [ctrls[i] for i in lanes], [refs[i] for i in lanes],
+                [preps[i] for i in lanes], [starts[2][i] for i in lanes], dt, substeps,
+            )  # fmt: skip
         _warn_once(caught)
         for i, r in zip(lanes, batch.run(), strict=True):
             results[i] = r
@@ -168,7 +169,10 @@ def _rows(x: object, N: int, name: str) -> list:
     """An initial-state argument for each of N runs: None, one vector, or N rows."""
     if x is None:
         return [None] * N
-    arr = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x
+    try:
+        arr = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x
+    except (TypeError, ValueError):  # not numbers: each run's own check names it
+        return [x] * N
     if arr.ndim == 2:
         if arr.shape[0] != N:
             raise InvalidParameterError(
