@@ -11,7 +11,9 @@ is the numpy one of `dobc._step`: the same equations, traced once into one matri
 
 `friction_kernel` does the same for `dobc.plant.Plant.stage_acceleration`: the friction
 law (and the stick torque it balances) of each RK4 stage, between Pinocchio's
-``nonLinearEffects`` and ``aba``.
+``nonLinearEffects`` and ``aba``. `stage_kernel` is a sampled run's RK4 stage — the stage
+state and that friction — for one lane or many (`dobc._lanes`, `dobc.simulate_many`);
+`lanes` gives it with the lockstep's kernels of `dobc.equations`.
 
 Each kernel is compiled for one signature (float64 vectors of any layout, read-only or
 not; M_n, C_n as Pinocchio's column-major views), so it never compiles again at run
