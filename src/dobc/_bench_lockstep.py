@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _jit, _lanes
+from .errors import SimulationError
 from .gains import DOBCStabilityWarning
 from .plant import Plant
 
@@ -52,7 +53,9 @@ def figures(
         if i:
             walls.append((w1 - w0) / 1e3 / (runs * (periods + 1)))
             cpus.append((c1 - c0) / 1e3 / (runs * (periods + 1)))
-    assert not any(r.diverged for r in out)
+    for r in out:
+        if r.diverged:
+            raise SimulationError(f"the bench's lockstep run diverged: {r.reason}")
     model = true.model
     pool = pin.ModelPool(model, 1)
     q = np.tile(true.reference_configuration, (runs, 1)).T.copy(order="F")

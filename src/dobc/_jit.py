@@ -201,6 +201,11 @@ def friction() -> Callable[..., int] | None:
     return _get("friction")
 
 
+def products() -> Callable[..., int] | None:
+    """`dobc.equations.products_kernel` compiled, or None (as `kernel`)."""
+    return _get("products")
+
+
 def lanes() -> dict[str, Callable[..., int]] | None:
     """The compiled kernels of lockstep runs (`stage_kernel`, and `dobc.equations`'
     `products_kernel`, `lockstep_kernel`, `actuate_kernel`, `record_kernel`) by name,

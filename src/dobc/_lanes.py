@@ -76,11 +76,6 @@ class Lanes:
         self.a = self._B[_jit.B_A]
         self._stage = self._bind()
 
-    @property
-    def size(self) -> int:
-        """How many lanes."""
-        return self.S.shape[0]
-
     def keep(self, lanes: np.ndarray) -> None:
         """Keep only ``lanes`` (indices, in that order): the others' runs have ended."""
         S, B = self.S[lanes], self._B[:, lanes]

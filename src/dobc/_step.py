@@ -402,9 +402,7 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
     def complete_jit(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
         # (G_n: written by the compiled step) this step's M_n a, C_n v, by the lines a
         # lockstep batch runs
-        if products(M, C, a, v, T):
-            M_dot(a, r_Ma)
-            C_dot(v, r_Cv)
+        products(M, C, a, v, T)
 
     def lane(dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if dt != cell[0]:
@@ -412,8 +410,7 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
         return T, cell[1], F, Ldt
 
     tau_ro = _read_only(t.tau)
-    kernels = _jit.lanes() if jit is not None else None
-    products = kernels["products"] if kernels is not None else None
+    products = _jit.products() if jit is not None else None
     out.complete = complete_jit if products is not None else complete
     s = Step()
     s.step = step_jit if jit is not None else step

@@ -123,6 +123,14 @@ def _measured(row: dict[str, Any], r: Any) -> None:
     )
 
 
+def _study_warnings() -> None:
+    """Inside ``warnings.catch_warnings()``: the filters reset, so that a row does not
+    depend on the caller's (pytest turns some warnings into errors), and
+    `DOBCStabilityWarning` silenced (the grid crosses those limits on purpose)."""
+    warnings.resetwarnings()
+    warnings.simplefilter("ignore", DOBCStabilityWarning)
+
+
 def _error(exc: Exception) -> str:
     return " ".join(f"{type(exc).__name__}: {exc}".split())
 
@@ -146,8 +154,7 @@ def run_row(study: Study, run_id: int) -> dict[str, Any]:
     start = time.perf_counter()
     try:
         with warnings.catch_warnings():
-            warnings.resetwarnings()
-            warnings.simplefilter("ignore", DOBCStabilityWarning)
+            _study_warnings()
             setup = _setup(study)
             sc = setup.scenario
             r = simulate(
@@ -178,8 +185,7 @@ def run_rows(study: Study, run_ids: Sequence[int]) -> list[dict[str, Any]]:
     start = time.perf_counter()
     try:
         with warnings.catch_warnings():
-            warnings.resetwarnings()
-            warnings.simplefilter("ignore", DOBCStabilityWarning)
+            _study_warnings()
             setup = _setup(study)
             sc = setup.scenario
             plant = _plant(study, setup, rows[0])
