@@ -442,6 +442,25 @@ def test_the_command_writes_rows_summary_and_plots(reference: Path, tmp_path: Pa
         assert tuple(next(csv.reader(fh))) == sweep.RUN_COLUMNS
 
 
+def test_the_summary_reads_back_every_key_of_the_study(reference: Path, tmp_path: Path) -> None:
+    """`Study.from_json` inverts `to_json` (non-default plant, sensing and locks too), and
+    the summary of a study recorded on MuJoCo says so (it used to drop the plant)."""
+    for study in (
+        tiny(),
+        tiny(plant="mujoco", sensing=["ideal", "torque_arm_7dof"], fixed_base=True),
+    ):
+        assert sweep.Study.from_json(study.to_json()) == study
+    with pytest.raises(InvalidParameterError, match=r"unknown study keys \['gains'\]"):
+        sweep.Study.from_json({**tiny().to_json(), "gains": 1})
+    out = tmp_path / "on_mujoco"
+    shutil.copytree(reference, out)
+    record = json.loads((out / "study.json").read_text())
+    assert "Plants on MuJoCo." not in sweep.summarize(out).markdown
+    record["study"]["plant"] = "mujoco"
+    (out / "study.json").write_text(json.dumps(record))
+    assert "Plants on MuJoCo." in sweep.summarize(out).markdown
+
+
 def test_the_summary_counts_what_the_rows_say(reference: Path, tmp_path: Path) -> None:
     """Rows with known errors: the table's counts, fractions and percentiles."""
     out = tmp_path / "known"

@@ -40,18 +40,15 @@ from ._cli_commands import (
     _cmd_sweep,
 )
 from .errors import DOBCError
+from .plants import ENGINES  # ``--plant``: the engine of the true plant
 
 __all__ = ["main"]
-
-
-#: ``--plant``: the engine of the true plant (`dobc.plants.ENGINES`).
-_PLANTS = ("pinocchio", "mujoco")
 
 
 def _add_plant(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--plant",
-        choices=_PLANTS,
+        choices=ENGINES,
         default="pinocchio",
         help="engine of the true plant: dobc's own (pinocchio, default) or MuJoCo (needs"
         ' pip install "dobc[mujoco]")',
@@ -303,7 +300,7 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     )
     swp.add_argument(
         "--plant",
-        choices=_PLANTS,
+        choices=ENGINES,
         help="engine of the true plants: pinocchio or mujoco (default: the config's plant,"
         ' else pinocchio; mujoco needs pip install "dobc[mujoco]")',
     )

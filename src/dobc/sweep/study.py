@@ -19,7 +19,7 @@ import os
 import sys
 import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -472,6 +472,15 @@ class Study:
             **({} if self.plant == "pinocchio" else {"plant": self.plant}),
             **({} if self.sensing == DEFAULT_SENSING else {"sensing": list(self.sensing)}),
         }
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any]) -> Study:
+        """The study whose `to_json` is ``record`` (``study.json``'s); keys left out take
+        their defaults, unknown keys are refused."""
+        unknown = sorted(set(record) - {f.name for f in fields(cls)})
+        if unknown:
+            raise InvalidParameterError(f"unknown study keys {unknown}")
+        return cls(**record)
 
     @property
     def digest(self) -> str:

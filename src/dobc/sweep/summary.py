@@ -25,7 +25,7 @@ from ..errors import InvalidParameterError, RobotFileNotFoundError
 from ..results import LOST_FRACTION
 from ..scenarios import robot_label
 from .store import _RUNS, _STUDY, read_runs
-from .study import DEFAULT_SENSING, Study
+from .study import Study
 
 
 @dataclass(frozen=True)
@@ -194,13 +194,8 @@ def summarize(out: str | os.PathLike[str]) -> SweepSummary:
         record = json.loads(study_path.read_text(encoding="utf-8"))
         sj = record["study"]
         runs_total = int(record["runs"])
-        pairs = [tuple(p) for p in sj["controllers"]]
-        study = Study(
-            sj["robot"], sj["samples"], sj["seed"], sj["duration"], sj["dt"], pairs,
-            sj["omega_scales"], sj["bandwidth_scales"], sj["perturbation"], sj["payload_frame"],
-            sj["locked_joints"], sj.get("fixed_base", False),
-            sensing=sj.get("sensing", DEFAULT_SENSING),
-        )  # fmt: skip
+        study = Study.from_json(sj)
+        pairs = list(study.controllers)
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         if isinstance(exc, InvalidParameterError):
             raise InvalidParameterError(f"{study_path} records a bad study: {exc}") from None
