@@ -21,7 +21,9 @@ import dobc
 import urdf_factory as uf
 from conftest import assert_allclose
 from dobc import gains
+from dobc.compare import make_controller
 from dobc.errors import DimensionError, InvalidParameterError, UnknownNameError
+from dobc.scenarios import make_scenario
 from dobc.sensing import PRESETS, Sensing
 
 DT = 1e-3
@@ -120,6 +122,49 @@ def test_slew_alone_clips_and_resolution_alone_rounds():
     loop = Sensing(torque_resolution=0.25).bind(1, 1, DT)
     loop.reset([0.0], [0.0])
     assert [loop.actuate([x])[0] for x in (0.1, 0.13, -0.38, 2.0)] == [0.0, 0.25, -0.5, 2.0]
+
+
+def test_slew_limited_is_the_fraction_of_periods_the_slew_held_the_torque():
+    """Counted where the step asked for is larger than torque_slew·dt (in LSBs with a
+    resolution), per joint; reset starts it again; None without a slew."""
+    for resolution in (None, 0.005):  # (the float path, and the counts path)
+        loop = Sensing(torque_slew=10.0, torque_resolution=resolution).bind(2, 2, DT)
+        loop.reset(np.zeros(2), np.zeros(2))
+        for cmd in ([0.005, 1.0], [1.0, 1.0], [1.0, -1.0], [0.02, 0.0]):
+            loop.actuate(cmd)
+        # joint 1: 0.005 within the 0.01 step, 0.995 and 0.985 held, −0.005 within;
+        # joint 2: held three times, then 0.01 → 0.0 is within (equal to the step)
+        assert_allclose(loop.slew_limited, [0.5, 0.75], atol=0)
+        loop.reset(np.zeros(2), np.zeros(2))
+        assert_allclose(loop.slew_limited, [0.0, 0.0], atol=0)
+    assert Sensing(torque_resolution=0.01).bind(1, 1, DT).slew_limited is None
+
+
+def test_a_run_the_slew_held_says_so_when_it_diverges():
+    """computed torque + NDOB on the two-link scenario through a 2000 N·m/s slew: the
+    loop winds up and diverges; the reason names the joints the slew held, and every
+    run through a slew records its fractions (``info["slew_limited"]``)."""
+    sc = make_scenario("two_link", duration=1.0)
+    s = Sensing(torque_slew=2000.0)
+    ctrl = make_controller("computed_torque", "ndob", sc.nominal, DT, sensing=s)
+    run = dobc.simulate(sc.plant, ctrl, sc.reference, sc.duration, dt=DT, mode="sampled", sensing=s)
+    assert run.verdict == "diverged"
+    assert re.search(
+        r"past the bound: .*; the sensing's torque_slew held the applied torque on 'joint\d'"
+        r" in 100%, on 'joint\d' in 100% of the periods: the loop asks for faster torque",
+        run.reason,
+    ), run.reason
+    assert run.info["slew_limited"] == [1.0, 1.0]
+    ctrl = make_controller("damped_dob", "paper", sc.nominal, DT, sensing=s)
+    calm = dobc.simulate(
+        sc.plant, ctrl, sc.reference, sc.duration, dt=DT, mode="sampled", sensing=s
+    )
+    assert not calm.diverged and calm.reason == ""  # (a reason only for a diverged run)
+    assert len(calm.info["slew_limited"]) == 2
+    off = dobc.simulate(
+        sc.plant, ctrl, sc.reference, 0.1, dt=DT, mode="sampled", sensing=Sensing(command_delay=1)
+    )
+    assert "slew_limited" not in off.info
 
 
 def test_prismatic_and_continuous_joints_are_quantised_in_the_tangent_space():

@@ -459,7 +459,20 @@ class SensingLoop:
         else:
             self._prev = tau0.copy()
         self._cmd = [tau0.copy() for _ in range(self.sensing.command_delay)]
+        self._slew_hits = np.zeros(self.nv, dtype=np.int64)
+        self._periods = 0
         self._ready = True
+
+    @property
+    def slew_limited(self) -> np.ndarray | None:
+        """Per joint, the fraction of the periods since `reset` in which ``torque_slew``
+        held the applied torque (the step asked for was larger); None without a slew
+        limit. Near 1 on a joint, the loop asks for faster torque changes than the
+        drives give: a loop designed without the slew (`dobc.default_gains` leaves it
+        out) can then wind up and diverge."""
+        if self._slew is None:
+            return None
+        return self._slew_hits / max(self._periods, 1)
 
     def _check_ready(self) -> None:
         if not self._ready:
@@ -508,15 +521,19 @@ class SensingLoop:
         self._cmd.append(tau.copy())
         target = self._cmd.pop(0)
         r, slew = self._tau_step, self._slew
+        self._periods += 1
         if r is not None:
             counts = np.round(target / r)
             if slew is not None:
-                counts = self._prev + np.clip(counts - self._prev, -self._slew_counts,
-                                              self._slew_counts)  # fmt: skip
+                change = counts - self._prev
+                self._slew_hits += np.abs(change) > self._slew_counts
+                counts = self._prev + np.clip(change, -self._slew_counts, self._slew_counts)
             self._prev = counts
             return counts * r
         if slew is not None:
-            target = self._prev + np.clip(target - self._prev, -slew, slew)
+            change = target - self._prev
+            self._slew_hits += np.abs(change) > slew
+            target = self._prev + np.clip(change, -slew, slew)
         self._prev = target
         return target.copy()
 

@@ -59,6 +59,11 @@ class StiffStepWarning(UserWarning):
 ReferenceLike = Trajectory | Callable[[float], Reference]
 
 
+#: The fraction of a run's periods in which the sensing's ``torque_slew`` held the
+#: applied torque on a joint from which a diverged run's reason names that joint.
+SLEW_HINT_FRACTION = 0.5
+
+
 def simulate(
     plant: Plant | RobotModel,
     controller: Controller,
@@ -405,11 +410,15 @@ class Simulator:
                 [pin.difference(model, a, b) for a, b in zip(q, self._qd[:n], strict=True)]
             )
             E = E.reshape(n, nv)
+        info = dict(self.info)
+        slew = None if self._sensing_loop is None else self._sensing_loop.slew_limited
+        if slew is not None:  # (per joint: the periods the drives' slew held τ)
+            info["slew_limited"] = [float(x) for x in slew]
         return Result(
             t=np.arange(n) * self.dt, q=q, v=self._qv[:n, nq:].copy(),
             q_d=self._qd[:n].copy(), v_d=self._vd[:n].copy(), E=E, tau=tau, d=d,
             dhat=rec[:, 1].copy(), diverged=self.diverged,
-            reason=self.reason, info=dict(self.info),
+            reason=self.reason, info=info,
             saturated=None if self._sat is None else self._sat[:n].copy(),
         )  # fmt: skip
 
@@ -418,8 +427,31 @@ class Simulator:
         self._n = k
         self._done = True
         self.diverged = bool(reason)
-        self.reason = f"t = {k * self.dt:.6g} s: {reason}" if reason else ""
+        self.reason = f"t = {k * self.dt:.6g} s: {reason}{self._slew_hint()}" if reason else ""
         return False
+
+    def _slew_hint(self) -> str:
+        """What a diverged run's reason adds when the drives' slew limit held the torque
+        on some joint in at least `SLEW_HINT_FRACTION` of the periods (the likely cause:
+        the loop asked for faster torque changes than the drives give)."""
+        loop = self._sensing_loop
+        slew = None if loop is None else loop.slew_limited
+        if slew is None:
+            return ""
+        names = self._plant.robot.joint_names
+        held = sorted(
+            ((float(f), names[j]) for j, f in enumerate(slew) if f >= SLEW_HINT_FRACTION),
+            reverse=True,
+        )
+        if not held:
+            return ""
+        joints = ", ".join(f"on {name!r} in {f:.0%}" for f, name in held[:3])
+        more = f" (and on {len(held) - 3} more joints)" if len(held) > 3 else ""
+        return (
+            f"; the sensing's torque_slew held the applied torque {joints}{more} of the"
+            " periods: the loop asks for faster torque changes than the drives give"
+            " (dobc.default_gains leaves the slew out)"
+        )
 
     def _loop(self, plant, rng) -> tuple[Callable[[], bool], Callable[[], int]]:
         """The period as a closure over everything it touches (no attribute lookups but
