@@ -3,8 +3,9 @@
 on the same numbers, so these tests ask for 0 difference — on every law and observer,
 with friction (revised Karnopp, whose stick torque the lanes compute only where it
 counts), an external torque and both torque limits, runs that diverge at their own
-period and runs the lockstep hands to `simulate` (a non-ideal sensing, a law of one's
-own); and `dobc sweep` in lockstep gives the rows of the per-run path."""
+period, runs through a `dobc.Sensing` (encoders, filters, delays, torque resolution,
+slew and noise) and runs the lockstep hands to `simulate` (a law of one's own); and
+`dobc sweep` in lockstep gives the rows of the per-run path."""
 
 from __future__ import annotations
 
@@ -83,21 +84,26 @@ def _many(plant, ctrls, ref, duration, **kw):
         return dobc.simulate_many(plant, ctrls, ref, duration, **kw)
 
 
-@pytest.mark.parametrize("robot_name", ["two_link", "panda"])
-@pytest.mark.parametrize("limits", ["free", "limited"])
-def test_every_law_and_observer_gives_the_results_of_simulate(robot_name, limits):
-    """Friction, an external torque step, the controllers' and the plant's torque
-    limits: each lane's Result is the lone run's, bit for bit."""
-    _need_lockstep()
+def _case(robot_name: str, limited: bool):
+    """The robot, a perturbed plant with friction, an external torque step and (if
+    ``limited``) a torque limit, and every law × observer (limited too)."""
     robot = load_robot(robot_name)
-    limited = limits == "limited"
     plant = dobc.Plant(
         robot.perturbed(mass_scale=1.2),
         friction=default_friction(robot),
         external_torque=dobc.StepTorque(np.linspace(0.5, -0.3, robot.nv), 0.05),
         torque_limit=2.0 if limited else None,
     )
-    ctrls = _controllers(robot, 3.0 if limited else None)
+    return robot, plant, _controllers(robot, 3.0 if limited else None)
+
+
+@pytest.mark.parametrize("robot_name", ["two_link", "panda"])
+@pytest.mark.parametrize("limits", ["free", "limited"])
+def test_every_law_and_observer_gives_the_results_of_simulate(robot_name, limits):
+    """Friction, an external torque step, the controllers' and the plant's torque
+    limits: each lane's Result is the lone run's, bit for bit."""
+    _need_lockstep()
+    robot, plant, ctrls = _case(robot_name, limited := limits == "limited")
     ref = exercising_reference(robot)
     duration = 0.3 if robot_name == "panda" else 1.0
     alone = _alone(plant, ctrls, ref, duration)
@@ -152,8 +158,56 @@ def test_references_initial_states_and_the_same_controller_twice():
         _same(alone, many[i], f"run {i}")
 
 
+SENSINGS = [
+    dobc.Sensing.preset("torque_arm_7dof"),  # difference + first order, delay, slew
+    dobc.Sensing(counts_per_rev=2**14, measurement_delay=2, velocity_filter="none",
+                 velocity="difference", torque_resolution=0.01, torque_slew=400.0),
+    dobc.Sensing(velocity="difference", velocity_filter="savgol", savgol_window=6,
+                 position_noise=1e-4, command_delay=2, seed=3),
+    dobc.Sensing(velocity_noise=0.05, velocity_filter="first_order", velocity_cutoff=80.0),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("robot_name", ["two_link", "panda"])
+@pytest.mark.parametrize("limits", ["free", "limited"])
+def test_runs_through_a_sensing_give_the_results_of_simulate(robot_name, limits):
+    """Every law × observer through four sensings (encoders, difference, first-order and
+    Savitzky–Golay filters, both delays, torque resolution and slew, position and
+    velocity noise) and the ideal one, mixed in one call: each Result is the lone run's,
+    bit for bit, its info (``slew_limited``) and its reason included."""
+    _need_lockstep()
+    robot, plant, ctrls = _case(robot_name, limits == "limited")
+    sens = [None, *SENSINGS]
+    runs = [(c, sens[i % len(sens)]) for i, c in enumerate(ctrls + ctrls[:4])]
+    ref = exercising_reference(robot)
+    duration = 0.3 if robot_name == "panda" else 0.8
+    many = _many(plant, [c for c, _ in runs], ref, duration, sensing=[x for _, x in runs])
+    for i, ((c, x), b) in enumerate(zip(runs, many, strict=True)):
+        (a,) = _alone(plant, [c], ref, duration, sensing=x)
+        _same(a, b, f"{robot_name} run {i}")
+    assert sum("slew_limited" in r.info for r in many) >= 2
+
+
+def test_a_run_the_slew_winds_up_diverges_in_the_batch_with_its_reason():
+    """computed torque + NDOB through a 2000 N·m/s slew on the two-link scenario (it
+    diverges alone, naming the joints the slew held): the same Result in a batch."""
+    _need_lockstep()
+    sc = dobc.scenarios.make_scenario("two_link", duration=1.0)
+    s = dobc.Sensing(torque_slew=2000.0)
+    ctrls = [
+        make_controller(name, obs, sc.nominal, sc.dt, sensing=s)
+        for name, obs in (("computed_torque", "ndob"), ("damped_dob", "paper"), ("pd_plus", "none"))
+    ]
+    many = _many(sc.plant, ctrls, sc.reference, sc.duration, sensing=s)
+    assert many[0].diverged and "torque_slew held the applied torque" in many[0].reason
+    for i, c in enumerate(ctrls):
+        (a,) = _alone(sc.plant, [c], sc.reference, sc.duration, sensing=s)
+        _same(a, many[i], f"run {i}")
+
+
 def test_what_the_lockstep_does_not_take_runs_alone_in_the_same_call():
-    """A non-ideal sensing and a law of one's own go through simulate: the same Results."""
+    """A law of one's own goes through simulate, beside lanes with and without a
+    sensing: the same Results."""
     robot = load_robot("two_link")
     plant = dobc.Plant(robot, friction=default_friction(robot))
 
@@ -221,8 +275,8 @@ def _rows(path):
 
 @pytest.mark.slow
 def test_a_sweep_in_lockstep_gives_the_rows_of_the_per_run_path(tmp_path):
-    """The same study both ways, then a lockstep resume of a half-recorded sample: the
-    rows are the same text but for wall_time_s."""
+    """The same study both ways, then a lockstep resume of a half-recorded sample, then a
+    study through two sensings: the rows are the same text but for wall_time_s."""
     study = sweep.Study(robot="two_link", samples=2, seed=3, duration=1.0)
     per_run = sweep.run(study, tmp_path / "a", workers=1, lockstep=False)
     lockstep = sweep.run(study, tmp_path / "b", workers=1)
@@ -237,6 +291,13 @@ def test_a_sweep_in_lockstep_gives_the_rows_of_the_per_run_path(tmp_path):
     resumed = sweep.run(study, tmp_path / "c", workers=1, resume=True)
     assert resumed.new == study.n_runs - study.runs_per_sample - 7
     assert _rows(tmp_path / "c" / "runs.csv") == a
+    # runs through a sensing (a batch of their own beside the ideal ones in a sample)
+    study = sweep.Study("two_link", 1, 4, duration=0.5, sensing=["ideal", "torque_arm_7dof"])
+    per_run = sweep.run(study, tmp_path / "d", workers=1, lockstep=False)
+    lockstep = sweep.run(study, tmp_path / "e", workers=1)
+    a, b = _rows(tmp_path / "d" / "runs.csv"), _rows(tmp_path / "e" / "runs.csv")
+    assert len(a) == study.n_runs and {r["sensing"] for r in a} == {"ideal", "torque_arm_7dof"}
+    assert a == b
 
 
 def test_a_batch_too_large_to_record_is_refused_before_it_runs(monkeypatch):

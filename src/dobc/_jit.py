@@ -280,8 +280,8 @@ def _compile(name: str, *, required: bool = False) -> Callable[..., int] | None:
     elif name == "lockstep":
         iflags = types.Array(i8, 2, "C", readonly=True)
         addresses = types.Array(types.intp, 2, "C", readonly=True)
-        sig = i8(i8, ints, lanes3, lanes3, lanes3, lanes3, addresses, lanes3, lanes3, iflags, ints,
-                 f8, ints)  # fmt: skip
+        sig = i8(i8, ints, lanes3, lanes3, lanes3, lanes3, lanes3, addresses, lanes3, lanes3,
+                 iflags, ints, f8, ints)  # fmt: skip
         fn = equations.lockstep_kernel
     elif name == "actuate":
         iflags = types.Array(i8, 2, "C", readonly=True)

@@ -8,16 +8,17 @@ period: the plant's RK4 stages are one ABA call for every lane
 equations one compiled call (`dobc.equations.lockstep_kernel`, each lane the
 `dobc.equations.step_kernel` its controller runs alone), the record one more; only
 M_n, C_n, G_n stay a Pinocchio call per lane. A run that diverges leaves the batch at
-its own period; the others go on.
+its own period; the others go on. The runs through one non-ideal `dobc.Sensing` are one
+batch (`dobc._sensing_lanes`: every lane's measurement and drive in one pass).
 
 Each lane computes what `dobc.simulate` computes for its run — the same operations on
 the same numbers — so the `Result`\\ s are those of N `simulate` calls bit for bit
 (tests/test_batch.py checks every law and observer, with friction, an external torque
 and torque limits, to 0 difference; the promise is 1e-12). What the lockstep does not
 take runs through `simulate`, one run after another, in the same call: a plant that is
-not a `dobc.Plant` (MuJoCo), continuous joints (nq ≠ nv), sensor noise or a non-ideal
-`dobc.Sensing`, a friction model of your own, a controller with a law of its own or
-without the compiled step (numba not installed, ``DOBC_BACKEND=numpy``).
+not a `dobc.Plant` (MuJoCo), continuous joints (nq ≠ nv), a plant's ``sensor_noise``, a
+friction model of your own, a controller with a law of its own or without the compiled
+step (numba not installed, ``DOBC_BACKEND=numpy``).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from . import _jit, _lanes, limits
 from . import equations as eq
 from ._crba import _crba_in_data
 from ._run import _diverged, _prepare
+from ._sensing_lanes import SensingLanes
 from .controllers import Controller
 from .errors import InvalidParameterError
 from .plant import Plant
@@ -112,28 +114,30 @@ def simulate_many(
     lanes = [
         i
         for i, c in enumerate(ctrls)
-        if lockstep and sensings[i] is None and plant.sensor_noise is None
-        and c._kernel.lane is not None
+        if lockstep and plant.sensor_noise is None and c._kernel.lane is not None
     ]  # fmt: skip
     results: list[Result | None] = [None] * N
     alone = [i for i in range(N) if i not in set(lanes)]
+    groups: dict[Sensing | None, list[int]] = {}  # one batch a sensing (its lanes share it)
+    for i in lanes:
+        groups.setdefault(sensings[i], []).append(i)
     kw = {"dt": dt, "substeps": substeps, "velocity_bound": velocity_bound}
     for i in alone:
         results[i] = simulate(
             plant, ctrls[i], refs[i], duration, mode="sampled", q0=preps[i][3], v0=preps[i][4],
             dhat0=starts[2][i], sensing=sensings[i], **kw,
         )  # fmt: skip
-    if lanes:
+    for sens, group in groups.items():
         with warnings.catch_warnings(record=True) as caught:  # (as `simulate`, once each)
             warnings.simplefilter("always")
-            for i in lanes:
-                _warn_stability(ctrls[i], dt, preps[i][3])
+            for i in group:
+                _warn_stability(ctrls[i], dt, preps[i][3], sens)
             batch = _Lockstep(
-                plant, [ctrls[i] for i in lanes], [refs[i] for i in lanes],
-                [preps[i] for i in lanes], [starts[2][i] for i in lanes], dt, substeps,
+                plant, [ctrls[i] for i in group], [refs[i] for i in group],
+                [preps[i] for i in group], [starts[2][i] for i in group], dt, substeps, sens,
             )  # fmt: skip
         _warn_once(caught)
-        for i, r in zip(lanes, batch.run(), strict=True):
+        for i, r in zip(group, batch.run(), strict=True):
             results[i] = r
     return results  # type: ignore[return-value]
 
@@ -185,7 +189,7 @@ def _rows(x: object, N: int, name: str) -> list:
 class _Lockstep:
     """The batch: lane j is run j of ``ctrls``, at period k with the others."""
 
-    def __init__(self, plant, ctrls, refs, preps, dhat0s, dt, substeps) -> None:
+    def __init__(self, plant, ctrls, refs, preps, dhat0s, dt, substeps, sensing) -> None:
         self.plant, self.ctrls, self.dt = plant, ctrls, dt
         N, nv = len(ctrls), plant.nv
         limits.check_batch(N, round(preps[0][1] / dt) + 1, nv)  # (all its records at once)
@@ -197,7 +201,8 @@ class _Lockstep:
         for c, r, p, d0 in zip(ctrls, refs, preps, dhat0s, strict=True):
             sim = Simulator(
                 plant, c, r, p[1], dt=dt, substeps=substeps, q0=p[3], v0=p[4], dhat0=d0,
-                velocity_bound=p[5], _stacklevel=5, _sampled=sampled.get(id(r)), _lane=True,
+                velocity_bound=p[5], sensing=sensing, _stacklevel=5, _sampled=sampled.get(id(r)),
+                _lane=True,
             )  # fmt: skip
             sampled[id(r)] = sim._sampled
             self.sims.append(sim)
@@ -220,6 +225,10 @@ class _Lockstep:
         q0 = np.stack([p[3] for p in preps])
         v0 = np.stack([p[4] for p in preps])
         self.lanes = _lanes.Lanes(plant, dt, self.substeps, q0, v0)
+        # the sensing (None: ideal) from each run's loop as `simulate` reset it; the
+        # nominal terms of the record at the true state, in a Data of their own
+        self.sens = None if sensing is None else SensingLanes([s._sensing_loop for s in self.sims])
+        self.rnea = [(c.robot.model, c.robot.model.createData()) for c in ctrls]
         # each lane's own Data (kept alive with the batch: the kernels read its memory)
         self.datas = [(c.robot.model, c.robot.model.createData()) for c in ctrls]
         self.views = [(d.M, d.C, d.g) for _, d in self.datas]
@@ -244,13 +253,15 @@ class _Lockstep:
         self._models()
 
     def _models(self) -> None:
-        """Per lane: its state views, and a Pinocchio ``Data`` of its nominal model whose
+        """Per lane: the views of the state its controller sees (the plant's, or ``X``,
+        what the sensing measured), and a Pinocchio ``Data`` of its nominal model whose
         M_n, C_n, G_n the compiled kernels read in place (their addresses: ``MCG``)."""
         S = self.lanes.S
+        self.X = S if self.sens is None else np.zeros((len(self.ids), 2, S.shape[2]))
         self.items = []
         for j, i in enumerate(self.ids):
             model, data = self.datas[i]
-            self.items.append((S[j, 0], S[j, 1], model, data))
+            self.items.append((self.X[j, 0], self.X[j, 1], model, data))
         self.MCG = np.array(
             [[x.ctypes.data for x in self.views[i]] for i in self.ids], dtype=np.intp
         ).reshape(-1, 3)
@@ -267,14 +278,19 @@ class _Lockstep:
 
     def _finish(self, lanes: list[int], k: int, rows: int, reasons: list[str]) -> None:
         """End the runs of ``lanes`` at period k with ``rows`` recorded."""
+        if self.sens is not None:  # (what the runs' Results and reasons read of the slew)
+            self.sens.settle(lanes)
         for j, why in zip(lanes, reasons, strict=True):
             i = int(self.ids[j])
             self.rows[i] = rows
-            self.reason[i] = f"t = {k * self.dt:.6g} s: {why}" if why else ""
+            hint = self.sims[i]._slew_hint() if why else ""
+            self.reason[i] = f"t = {k * self.dt:.6g} s: {why}{hint}" if why else ""
         keep = np.array([j for j in range(len(self.ids)) if j not in set(lanes)], dtype=int)
         for name in ("status", "flag", "sat", "ids", "lane_ref", "Ts", "Ps", "Fs", "Ldt"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
         self.lanes.keep(keep)
+        if self.sens is not None:
+            self.sens.keep(keep)
         self._models()
 
     def _loop(self) -> None:
@@ -298,18 +314,31 @@ class _Lockstep:
                 if not len(self.ids):
                     return
                 next_bad = int(self.first_bad[self.ids].min())
+            sens = self.sens
+            if sens is not None:  # what the controllers see
+                self.X[:, 0], self.X[:, 1] = sens.measure(L.S[:, 0], L.S[:, 1])
             for q, v, model, data in self.items:
                 crba(model, data, q)
                 coriolis(model, data, q, v)
                 gravity(model, data, q)
             status, Ts, flag = self.status, self.Ts, self.flag
-            flagged = lockstep(k, self.lane_ref, L.S, self.QD, self.VD, self.AD, self.MCG, Ts,
-                               self.Ps, self.Fs, status, v_check, flag)  # fmt: skip
-            actuate(Ts, self.Fs, self.Ldt, limit, has_limit, status, L.tau, self.sat)
+            flagged = lockstep(k, self.lane_ref, L.S, self.X, self.QD, self.VD, self.AD,
+                               self.MCG, Ts, self.Ps, self.Fs, status, v_check, flag)  # fmt: skip
+            # the plant's limit here without a sensing (the observer told, as alone);
+            # with one, after it (a real drive's clipping is not reported)
+            clip_now = has_limit and sens is None
+            actuate(Ts, self.Fs, self.Ldt, limit, clip_now, status, L.tau, self.sat)
             finite = {}
             for j in flag[:flagged].tolist():  # not finite: as the run alone, its controller
                 if status[j] != eq.OK:
-                    finite[j] = self._alone(j, k, limit if has_limit else None)
+                    finite[j] = self._alone(j, k, limit if clip_now else None)
+            if sens is not None:
+                u = sens.actuate(L.tau)
+                if has_limit:
+                    clipped = plant.saturate(u)
+                    self.sat |= clipped != u
+                    u = clipped
+                L.tau[:] = u
             a = L.acceleration(k * dt)
             ended, why = [], []
             for j in flag[:flagged].tolist():
@@ -329,10 +358,24 @@ class _Lockstep:
                     return
                 a, Ts = L.a, self.Ts
             record(k, self.ids, L.S, a, self.MCG, Ts, self.QV, self.REC, self.sat, SAT)
+            if sens is not None:  # as the run alone: τ applied, the nominal terms at the
+                self._measured_record(k, a)  # true state
             if k == self.n_steps:
                 self._finish(list(range(len(self.ids))), k, k + 1, [""] * len(self.ids))
                 return
             L.advance(k * dt)
+
+    def _measured_record(self, k: int, a: np.ndarray) -> None:
+        """Row k of each lane's record as a run through a sensing has it: τ the torque
+        applied, and the nominal terms (G_n + M_n a + C_n v as one) at the true state."""
+        S, tau, REC, nv = self.lanes.S, self.lanes.tau, self.REC, self.plant.nv
+        rnea = pin.rnea
+        for j, i in enumerate(self.ids.tolist()):
+            row = REC[i, k]
+            row[:nv] = tau[j]
+            row[3 * nv :] = 0.0
+            model, data = self.rnea[i]
+            row[3 * nv : 4 * nv] = rnea(model, data, S[j, 0], S[j, 1], a[j])
 
     def _alone(self, j: int, k: int, limit: np.ndarray | None) -> bool:
         """Lane j at period k as the run alone does it when its compiled step did not
@@ -345,7 +388,7 @@ class _Lockstep:
         copyto(T, self.Ts[j])
         r = self.ref[i]
         L = self.lanes
-        q, v = L.S[j, 0].copy(), L.S[j, 1].copy()
+        q, v = self.X[j, 0].copy(), self.X[j, 1].copy()
         finite = ctrl.step(q, v, self.QD[r, k], self.VD[r, k], self.AD[r, k], self.dt, False)
         finite = finite is not None
         out = ctrl.output

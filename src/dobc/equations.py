@@ -280,13 +280,14 @@ def lane_matrix(addresses, j, which, n):  # pragma: no cover - compiled code onl
 
 
 def lockstep_kernel(  # pragma: no cover - compiled
-    k, ref, S, QD, VD, AD, MCG, Ts, Ps, Fs, status, v_check, flag
+    k, ref, S, X, QD, VD, AD, MCG, Ts, Ps, Fs, status, v_check, flag
 ):
-    """`step_kernel` on every lane at period ``k``: the state S[j, 0], S[j, 1], the
-    reference ``ref[j]``'s row k, M_n, C_n, G_n in the lane's Pinocchio ``Data`` (their
-    addresses: ``MCG[j]``); the verdict of each in ``status``. Returns how many lanes the
-    run's divergence test must look at — a step not `OK`, or Σ v² past ``v_check`` —
-    their indices first in ``flag``."""
+    """`step_kernel` on every lane at period ``k``: the state its controller sees X[j, 0],
+    X[j, 1] (the plant's S[j, 0], S[j, 1], or what a sensing measured), the reference
+    ``ref[j]``'s row k, M_n, C_n, G_n in the lane's Pinocchio ``Data`` (their addresses:
+    ``MCG[j]``); the verdict of each in ``status``. Returns how many lanes the run's
+    divergence test must look at — a step not `OK`, or Σ v² of the plant's v past
+    ``v_check`` — their indices first in ``flag``."""
     n = S.shape[2]
     count = 0
     for j in range(S.shape[0]):
@@ -294,7 +295,7 @@ def lockstep_kernel(  # pragma: no cover - compiled
         M, C = lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n)
         G = lane_matrix(MCG, j, 2, n)[:, 0]
         status[j] = step_kernel(
-            S[j, 0], S[j, 1], QD[r, k], VD[r, k], AD[r, k], M, C, G, Ts[j], Ps[j], Fs[j]
+            X[j, 0], X[j, 1], QD[r, k], VD[r, k], AD[r, k], M, C, G, Ts[j], Ps[j], Fs[j]
         )
         vv = 0.0
         for i in range(n):

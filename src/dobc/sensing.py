@@ -430,7 +430,7 @@ class SensingLoop:
             return q.copy(), u
         if noise and s.position_noise > 0:
             u = u + self._rng.normal(0.0, s.position_noise, self.nv)
-        u = np.where(step > 0, np.round(u / np.where(step > 0, step, 1.0)) * step, u)
+        u = _round_to(u, step)
         if self._tangent:
             return pin.integrate(self.model, neutral, u), u
         return u.copy(), u
@@ -498,13 +498,7 @@ class SensingLoop:
         else:
             x = v + self._rng.normal(0.0, s.velocity_noise, self.nv) if s.velocity_noise else v
         self._q_last = q_meas
-        self._x[1:] = self._x[:-1]
-        self._x[0] = x
-        y = self._b @ self._x
-        if self._a.size > 1:
-            y = y - self._a[1:] @ self._y[: self._a.size - 1]
-        self._y[1:] = self._y[:-1]
-        self._y[0] = y
+        y = _estimate(self._b, self._a, self._x, self._y, x)
         self._meas.append((q_meas, y.copy()))
         q_seen, v_seen = self._meas.pop(0)
         return q_seen.copy(), v_seen.copy()
@@ -520,25 +514,55 @@ class SensingLoop:
             return tau.copy()
         self._cmd.append(tau.copy())
         target = self._cmd.pop(0)
-        r, slew = self._tau_step, self._slew
         self._periods += 1
-        if r is not None:
-            counts = np.round(target / r)
-            if slew is not None:
-                change = counts - self._prev
-                self._slew_hits += np.abs(change) > self._slew_counts
-                counts = self._prev + np.clip(change, -self._slew_counts, self._slew_counts)
-            self._prev = counts
-            return counts * r
-        if slew is not None:
-            change = target - self._prev
-            self._slew_hits += np.abs(change) > slew
-            target = self._prev + np.clip(change, -slew, slew)
-        self._prev = target
-        return target.copy()
+        out, self._prev = _drive(target, self._prev, self._tau_step, self._slew,
+                                 self._slew_counts, self._slew_hits)  # fmt: skip
+        return out
 
 
 def non_ideal(value: object, what: str = "sensing") -> Sensing | None:
     """`Sensing.of` ``value``, or None when it is ideal (then nothing changes)."""
     s = Sensing.of(value, what)
     return None if s.ideal else s
+
+
+# ------------------------------------------------------------------ the per-period arithmetic
+# shared by `SensingLoop` (one run) and `dobc._sensing_lanes` (many runs in lockstep, a
+# leading axis of lanes): elementwise operations in a fixed order, the same numbers for a
+# run alone and in a batch.
+def _round_to(u: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """u rounded to the encoder grid ``step`` (exact where step is 0)."""
+    return np.where(step > 0, np.round(u / np.where(step > 0, step, 1.0)) * step, u)
+
+
+def _estimate(b: np.ndarray, a: np.ndarray, X: np.ndarray, Y: np.ndarray, x: np.ndarray):
+    """The velocity estimate v̂_k = Σ b_j x_{k−j} − Σ_{i≥1} a_i v̂_{k−i} (explicit sums,
+    taps in order), with the histories X (of x) and Y (of v̂) shifted in place."""
+    X[1:] = X[:-1]
+    X[0] = x
+    y = b[0] * X[0]
+    for j in range(1, b.size):
+        y = y + b[j] * X[j]
+    for i in range(1, a.size):
+        y = y - a[i] * Y[i - 1]
+    Y[1:] = Y[:-1]
+    Y[0] = y
+    return y
+
+
+def _drive(target, prev, step, slew, slew_counts, hits) -> tuple[np.ndarray, np.ndarray]:
+    """(the torque applied, the new previous): ``target`` quantised to ``step`` (in whole
+    LSBs) and within ``slew`` (per period) of ``prev``; ``hits`` counts, in place, where
+    the slew cut the step."""
+    if step is not None:
+        counts = np.round(target / step)
+        if slew is not None:
+            change = counts - prev
+            hits += np.abs(change) > slew_counts
+            counts = prev + np.clip(change, -slew_counts, slew_counts)
+        return counts * step, counts
+    if slew is not None:
+        change = target - prev
+        hits += np.abs(change) > slew
+        target = prev + np.clip(change, -slew, slew)
+    return target.copy(), target
