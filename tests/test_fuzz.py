@@ -536,6 +536,15 @@ def test_trajectories_on_continuous_joints_work_or_refuse(q, angles):
 #: Initial states: non-finite, or finite up to 1e3 (huge finite states hit the bugs
 #: pinned at the end of this file).
 STATE = st.one_of(st.sampled_from([0.0, NAN, INF, -INF]), st.floats(-1e3, 1e3))
+#: Sensings a batch must run as the run alone does (ideal, the preset, encoders with a
+#: delay and a slew on a torque grid, a noisy filtered velocity).
+SENSINGS = [
+    None,
+    "torque_arm_7dof",
+    dobc.Sensing(counts_per_rev=2**12, measurement_delay=1, torque_resolution=0.05,
+                 torque_slew=200.0),
+    dobc.Sensing(velocity_noise=0.1, velocity_filter="first_order", velocity_cutoff=50.0),
+]  # fmt: skip
 
 
 @fuzz(120)
@@ -577,11 +586,15 @@ def test_simulate_returns_a_result_or_refuses(mode, controller, duration, dt, q0
     v0=st.one_of(st.none(), arrays(2, STATE)),
     dhat0=st.one_of(st.none(), arrays(2, STATE)),
     limit=st.sampled_from([None, 0.5, 50.0]),
+    sensing=st.sampled_from(SENSINGS),
 )
-def test_simulate_many_gives_what_simulate_gives_or_refuses(duration, dt, q0, v0, dhat0, limit):
+def test_simulate_many_gives_what_simulate_gives_or_refuses(
+    duration, dt, q0, v0, dhat0, limit, sensing
+):
     """Every controller kind in one lockstep batch from random (finite and non-finite)
-    initial states, a plant limit or none: each Result is the lone `simulate`'s exactly
-    (runs that diverge at once included), or both refuse with a DOBCError."""
+    initial states, a plant limit or none, through a sensing or not: each Result is the
+    lone `simulate`'s exactly (runs that diverge at once included), or both refuse with
+    a DOBCError."""
     robot = two_link()
     plant = dobc.Plant(robot, friction=dobc.scenarios.default_friction(robot), torque_limit=limit)
     ctrls = [
@@ -589,7 +602,7 @@ def test_simulate_many_gives_what_simulate_gives_or_refuses(duration, dt, q0, v0
         for c in ("paper", "damped_dob", "computed_torque", "pd_plus")
     ]
     ref = tr.Sinusoid(np.array([0.3, -0.2]), 0.2, 0.5)
-    kw = {"dt": dt, "q0": q0, "v0": v0, "dhat0": dhat0}
+    kw = {"dt": dt, "q0": q0, "v0": v0, "dhat0": dhat0, "sensing": sensing}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", dobc.DOBCStabilityWarning)
         try:
@@ -603,6 +616,7 @@ def test_simulate_many_gives_what_simulate_gives_or_refuses(duration, dt, q0, v0
         for f in ("q", "v", "tau", "d", "dhat", "E"):
             np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
         assert (a.diverged, a.reason, a.verdict) == (b.diverged, b.reason, b.verdict)
+        assert a.info == b.info
 
 
 # ---------------------------------------------------- (7) friction and Result files
