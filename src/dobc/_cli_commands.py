@@ -126,7 +126,17 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _import_figures() -> None:
+    """Import what `dobc.sweep.summarize` draws with (a failure is its to report)."""
+    try:
+        import matplotlib.backends.backend_agg
+        import matplotlib.figure  # noqa: F401
+    except Exception:
+        pass
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    import threading
     import time
 
     from tqdm import tqdm
@@ -162,6 +172,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         bar.set_postfix_str(counts, refresh=False)
         bar.update(p.done - bar.n)
 
+    # the summary's figures need matplotlib (≈ 0.5 s to import): imported meanwhile, while
+    # this process mostly waits for its workers
+    threading.Thread(target=_import_figures, name="dobc-import-figures", daemon=True).start()
     start = time.perf_counter()
     try:
         outcome = sweep.run(
