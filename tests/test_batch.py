@@ -205,6 +205,22 @@ def test_a_run_the_slew_winds_up_diverges_in_the_batch_with_its_reason():
         _same(a, many[i], f"run {i}")
 
 
+def test_a_run_whose_state_turns_non_finite_through_a_sensing_ends_as_diverged():
+    """Gains so far past stability that one period takes the state from finite to NaN,
+    through a command delay: the run alone returns what it recorded ("non-finite state";
+    it used to raise from the sensing's measurement), and so does its lane."""
+    _need_lockstep()
+    robot = load_robot("two_link")
+    kp, kd = joint_space_gains(robot, 3e5, 0.7, robot.reference_configuration)
+    ctrl = PDPlusController(robot, kp, kd, observer="ndob", observer_bandwidth=50.0)
+    ref, s = exercising_reference(robot), dobc.Sensing(command_delay=1)
+    (alone,) = _alone(dobc.Plant(robot), [ctrl], ref, 1.0, sensing=s)
+    assert alone.diverged and alone.reason.endswith("non-finite state"), alone.reason
+    assert np.all(np.isfinite(alone.q)) and alone.t.size > 1
+    (many,) = _many(dobc.Plant(robot), [ctrl], ref, 1.0, sensing=s)
+    _same(alone, many, "the lane")
+
+
 def test_what_the_lockstep_does_not_take_runs_alone_in_the_same_call():
     """A law of one's own goes through simulate, beside lanes with and without a
     sensing: the same Results."""

@@ -483,8 +483,11 @@ class SensingLoop:
         period: quantised, noisy, the velocity estimated, ``measurement_delay`` periods
         old. Call once per period; returns new arrays."""
         self._check_ready()
-        q = check.vector(q, self.nq, "q")
-        v = check.vector(v, self.nv, "v")
+        return self._measure(check.vector(q, self.nq, "q"), check.vector(v, self.nv, "v"))
+
+    def _measure(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`measure` without the checks: what a simulation calls, whose state may turn
+        non-finite as its run diverges (the run then ends as without a sensing)."""
         if self._ideal:
             return q.copy(), v.copy()
         s = self.sensing
@@ -509,7 +512,10 @@ class SensingLoop:
         and within ``torque_slew``·dt of the previous period's (exactly: in whole LSBs
         when both are set). Call once per period; returns a new array."""
         self._check_ready()
-        tau = check.vector(tau_cmd, self.nv, "tau_cmd")
+        return self._actuate(check.vector(tau_cmd, self.nv, "tau_cmd"))
+
+    def _actuate(self, tau: np.ndarray) -> np.ndarray:
+        """`actuate` without the checks (as `_measure`)."""
         if self._ideal:
             return tau.copy()
         self._cmd.append(tau.copy())

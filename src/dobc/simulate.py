@@ -464,7 +464,7 @@ class Simulator:
         qd, vd, ad = self._qd, self._vd, self._ad
         qv_rec, rec, sat_rec = self._qv, self._rec, self._sat
         measure = self._sensors(rng)
-        actuate = None if self._sensing_loop is None else self._sensing_loop.actuate
+        actuate = None if self._sensing_loop is None else self._sensing_loop._actuate
         nominal = ctrl.robot.model
         ndata = nominal.createData()
         bound, names = self._bound, self._plant.robot.joint_names
@@ -534,7 +534,7 @@ class Simulator:
         """What the controller measures from the true (q, v): None for the true state,
         else the `Sensing`'s measurement or the plant's white sensor noise."""
         if self._sensing_loop is not None:
-            return self._sensing_loop.measure
+            return self._sensing_loop._measure  # (a diverging state ends the run, not it)
         if self._noise is None:
             return None
         sq, sv = self._noise
