@@ -442,6 +442,24 @@ def test_the_command_writes_rows_summary_and_plots(reference: Path, tmp_path: Pa
         assert tuple(next(csv.reader(fh))) == sweep.RUN_COLUMNS
 
 
+@pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="needs numba")
+def test_the_check_before_a_sweep_does_not_load_numba_unless_asked():
+    """The process that checks a study and collects its rows runs no simulation: its
+    controllers are built on the numpy step (numba's import and kernels, ~0.9 s, are the
+    workers'), except under DOBC_BACKEND=numba, whose requirement it checks."""
+    code = (
+        "import sys; from dobc import sweep; from dobc.sweep.runs import _check_robot;"
+        " _check_robot(sweep.Study('two_link', 1, 0)); print('numba' in sys.modules)"
+    )
+    for backend, loaded in (("auto", "False"), ("numba", "True")):
+        env = {**os.environ, "DOBC_BACKEND": backend}
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+        )
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == loaded, (backend, out.stdout)
+
+
 def test_the_summary_reads_back_every_key_of_the_study(reference: Path, tmp_path: Path) -> None:
     """`Study.from_json` inverts `to_json` (non-default plant, sensing and locks too), and
     the summary of a study recorded on MuJoCo says so (it used to drop the plant)."""

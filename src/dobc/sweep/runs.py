@@ -13,6 +13,7 @@ all.
 
 from __future__ import annotations
 
+import contextlib
 import time
 import warnings
 from collections.abc import Sequence
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import sizing
+from .. import _jit, sizing
 from ..batch import simulate_many
 from ..compare import make_controller
 from ..errors import InvalidParameterError
@@ -218,8 +219,12 @@ def _check_robot(study: Study) -> None:
     robot = load_robot(study.robot, lj, fixed_base=study.fixed_base)
     if study.payload_frame is not None:
         robot.perturbed(payload_kg=0.0, payload_frame=study.payload_frame)
+    # the names and gains need no compiled step: this process runs none, and numba's
+    # import and kernels would cost it ~0.9 s (unless DOBC_BACKEND=numba, whose
+    # requirement, a working numba, is then checked here too)
+    numba = _jit.backend() == "numba"
     for c, o in study.controllers:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), contextlib.nullcontext() if numba else _jit.disabled():
             warnings.simplefilter("ignore", DOBCStabilityWarning)
             make_controller(c, o, robot, study.dt)
 
