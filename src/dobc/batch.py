@@ -228,7 +228,7 @@ class _Lockstep:
         # the sensing (None: ideal) from each run's loop as `simulate` reset it; the
         # nominal terms of the record at the true state, in a Data of their own
         self.sens = None if sensing is None else SensingLanes([s._sensing_loop for s in self.sims])
-        self.rnea = [(c.robot.model, c.robot.model.createData()) for c in ctrls]
+        self.rnea = [(c.robot.model, c.robot.model.createData()) for c in ctrls] if sensing else []
         # each lane's own Data (kept alive with the batch: the kernels read its memory)
         self.datas = [(c.robot.model, c.robot.model.createData()) for c in ctrls]
         self.views = [(d.M, d.C, d.g) for _, d in self.datas]
