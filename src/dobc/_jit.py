@@ -208,9 +208,9 @@ def products() -> Callable[..., int] | None:
 
 def lanes() -> dict[str, Callable[..., int]] | None:
     """The compiled kernels of lockstep runs (`stage_kernel`, and `dobc.equations`'
-    `products_kernel`, `lockstep_kernel`, `actuate_kernel`, `record_kernel`) by name,
-    or None (as `kernel`)."""
-    out = {name: _get(name) for name in ("stage", "products", "lockstep", "actuate", "record")}
+    `lockstep_kernel`, `actuate_kernel`, `record_kernel`) by name, or None (as
+    `kernel`)."""
+    out = {name: _get(name) for name in ("stage", "lockstep", "actuate", "record")}
     return None if any(f is None for f in out.values()) else out  # type: ignore[return-value]
 
 

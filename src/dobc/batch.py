@@ -225,10 +225,8 @@ class _Lockstep:
         q0 = np.stack([p[3] for p in preps])
         v0 = np.stack([p[4] for p in preps])
         self.lanes = _lanes.Lanes(plant, dt, self.substeps, q0, v0)
-        # the sensing (None: ideal) from each run's loop as `simulate` reset it; the
-        # nominal terms of the record at the true state, in a Data of their own
+        # the sensing (None: ideal) from each run's loop as `simulate` reset it
         self.sens = None if sensing is None else SensingLanes([s._sensing_loop for s in self.sims])
-        self.rnea = [(c.robot.model, c.robot.model.createData()) for c in ctrls] if sensing else []
         # each lane's own Data (kept alive with the batch: the kernels read its memory)
         self.datas = [(c.robot.model, c.robot.model.createData()) for c in ctrls]
         self.views = [(d.M, d.C, d.g) for _, d in self.datas]
@@ -244,8 +242,6 @@ class _Lockstep:
         # the saturated joints (every lane's: a run without a limit drops them)
         limited = any(s._sat is not None for s in self.sims)
         self.SAT = np.zeros((N, K, nv), dtype=bool) if limited else None
-        self.rows = np.zeros(N, dtype=int)
-        self.reason = [""] * N
         self.limit = plant.torque_limit
         k = _jit.lanes()
         assert k is not None
@@ -276,15 +272,13 @@ class _Lockstep:
             for c, x in zip(self.ctrls, self._saved, strict=True):
                 c.state = x
 
-    def _finish(self, lanes: list[int], k: int, rows: int, reasons: list[str]) -> None:
-        """End the runs of ``lanes`` at period k with ``rows`` recorded."""
+    def _finish(self, lanes: list[int], rows: int, reasons: list[str]) -> None:
+        """End the runs of ``lanes`` with ``rows`` recorded, each as its `Simulator`
+        ends a run alone (`Simulator._stop`: the reason at t = rows·dt)."""
         if self.sens is not None:  # (what the runs' Results and reasons read of the slew)
             self.sens.settle(lanes)
         for j, why in zip(lanes, reasons, strict=True):
-            i = int(self.ids[j])
-            self.rows[i] = rows
-            hint = self.sims[i]._slew_hint() if why else ""
-            self.reason[i] = f"t = {k * self.dt:.6g} s: {why}{hint}" if why else ""
+            self.sims[int(self.ids[j])]._stop(rows, why)
         keep = np.array([j for j in range(len(self.ids)) if j not in set(lanes)], dtype=int)
         for name in ("status", "flag", "sat", "ids", "lane_ref", "Ts", "Ps", "Fs", "Ldt"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
@@ -310,7 +304,7 @@ class _Lockstep:
         for k in range(self.n_steps + 1):
             if k >= next_bad:  # a reference that turned non-finite ends its runs
                 bad = [j for j in range(len(self.ids)) if self.first_bad[self.ids[j]] <= k]
-                self._finish(bad, k, k, ["non-finite reference"] * len(bad))
+                self._finish(bad, k, ["non-finite reference"] * len(bad))
                 if not len(self.ids):
                     return
                 next_bad = int(self.first_bad[self.ids].min())
@@ -353,7 +347,7 @@ class _Lockstep:
                     ended.append(int(j))
                     why.append(reason)
             if ended:
-                self._finish(ended, k, k, why)
+                self._finish(ended, k, why)
                 if not len(self.ids):
                     return
                 a, Ts = L.a, self.Ts
@@ -361,7 +355,7 @@ class _Lockstep:
             if sens is not None:  # as the run alone: τ applied, the nominal terms at the
                 self._measured_record(k, a)  # true state
             if k == self.n_steps:
-                self._finish(list(range(len(self.ids))), k, k + 1, [""] * len(self.ids))
+                self._finish(list(range(len(self.ids))), k + 1, [""] * len(self.ids))
                 return
             L.advance(k * dt)
 
@@ -374,7 +368,7 @@ class _Lockstep:
             row = REC[i, k]
             row[:nv] = tau[j]
             row[3 * nv :] = 0.0
-            model, data = self.rnea[i]
+            model, data = self.datas[i]  # (rnea writes none of the M_n, C_n, G_n read)
             row[3 * nv : 4 * nv] = rnea(model, data, S[j, 0], S[j, 1], a[j])
 
     def _alone(self, j: int, k: int, limit: np.ndarray | None) -> bool:
@@ -408,10 +402,9 @@ class _Lockstep:
         return finite
 
     def _result(self, i: int) -> Result:
-        sim, n = self.sims[i], int(self.rows[i])
+        """Run i's `Result`: its records handed to its `Simulator` (which `_finish` ended)."""
+        sim = self.sims[i]
         sim._qv, sim._rec = self.QV[i], self.REC[i]
         if sim._sat is not None:
             sim._sat = self.SAT[i]
-        sim._n, sim._done = n, True
-        sim.diverged, sim.reason = bool(self.reason[i]), self.reason[i]
         return sim.result()

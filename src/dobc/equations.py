@@ -340,18 +340,12 @@ def actuate_kernel(Ts, Fs, Ldt, limit, has_limit, status, TAU, SAT):  # pragma: 
 
 def record_kernel(k, ids, S, A, MCG, Ts, QV, REC, sat, SAT):  # pragma: no cover - compiled
     """Row k of each lane's run: [q, v] into ``QV[ids[j], k]``, the step's record
-    [τ, d̂, E, G_n, M_n a, C_n v] (a: the plant's acceleration ``A[j]``; the sums of
-    `products_kernel`, in its order) into ``REC[ids[j], k]``, and the saturated joints
-    ``sat[j]`` into ``SAT[ids[j], k]`` (if ``SAT`` has a row a run)."""
+    [τ, d̂, E, G_n, M_n a, C_n v] (a: the plant's acceleration ``A[j]``; M_n a and C_n v
+    by `products_kernel`, as the step of a run alone) into ``REC[ids[j], k]``, and the
+    saturated joints ``sat[j]`` into ``SAT[ids[j], k]`` (if ``SAT`` has a row a run)."""
     n = S.shape[2]
     for j in range(S.shape[0]):
-        M, C = lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n)
-        for i in range(n):
-            ma = cv = 0.0
-            for m in range(n):
-                ma += M[i, m] * A[j, m]
-                cv += C[i, m] * S[j, 1, m]
-            Ts[j, _MA, i], Ts[j, _CV, i] = ma, cv
+        products_kernel(lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n), A[j], S[j, 1], Ts[j])
         r = ids[j]
         for i in range(n):
             QV[r, k, i] = S[j, 0, i]

@@ -302,7 +302,7 @@ class Plant:
         kind, band, P = params
         model, data = self.model, self.model.createData()
         external, slow, zero = self.external, self.acceleration, self._zero
-        nle, aba = pin.nonLinearEffects, pin.aba
+        nle, aba, world = pin.nonLinearEffects, pin.aba, ABA_WORLD
         net = kind == _jit.FRICTION_NET
         out = np.zeros(self.nv)
 
@@ -317,7 +317,6 @@ class Plant:
                 return slow(t, q, v, tau)
             return aba(model, data, q, v, out, *world)
 
-        world = ABA_WORLD
         accel.__doc__ = Plant.acceleration.__doc__
         return accel
 

@@ -49,7 +49,7 @@ from typing import Any
 from .. import _io
 from ..errors import InvalidParameterError
 from .backends import _connect, _dask_rows, _local_rows, _Unreturned, check_scheduler
-from .runs import _check_robot, run_row, run_rows, tasks
+from .runs import _check_robot, run_row, run_rows
 from .store import (
     _OUTPUT_FILES,
     _RUNS,
@@ -223,9 +223,7 @@ def _run_locked(study, out_dir, workers, client, resume, progress, lockstep) -> 
             rows = (
                 _dask_rows(client, study, todo, lockstep)
                 if client is not None
-                else _local_rows(
-                    study, todo, min(workers, len(tasks(study, todo, lockstep))), lockstep
-                )
+                else _local_rows(study, todo, workers, lockstep)
             )
             with contextlib.closing(rows):
                 for item in rows:

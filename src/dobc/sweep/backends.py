@@ -100,7 +100,8 @@ def _worker_init(parent: int | None = None) -> None:
 def _local_rows(
     study: Study, ids: Sequence[int], workers: int, lockstep: bool = True
 ) -> Iterator[dict | _Unreturned]:
-    """Rows from a process pool, as their tasks finish.
+    """Rows from a process pool of ``workers`` processes (no more than tasks), as their
+    tasks finish.
 
     'spawn' workers start from a fresh interpreter, never a fork of this one (which
     may hold Pinocchio objects, a progress-bar thread or a BLAS thread pool), the same
@@ -108,12 +109,14 @@ def _local_rows(
     of the pool (≈ 0.2 ms, a pickled study and rows) is far below a task's (a run,
     ≈ 0.1–1 s, or a sample's batch), and a crash loses the rows of its task only.
     """
+    cut = tasks(study, ids, lockstep)
+    workers = min(workers, len(cut))
     ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
     )
     pending: dict[Future, list[int]] = {}
-    todo = iter(tasks(study, ids, lockstep))
+    todo = iter(cut)
     finished = False
     try:
         while True:
