@@ -11,7 +11,6 @@ runs.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
@@ -148,6 +147,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         args.robot, args.samples, args.seed, args.config, fixed_base=args.fixed_base,
         plant=args.plant, sensing=args.sensing,
     )  # fmt: skip
+    # local workers: at most one a core (said once, as a warning)
+    workers = args.workers if args.scheduler else sweep.local_workers(args.workers)
     for note in sweep.scenario(study).notes:  # said once: what the scenario derived
         print(f"note: {note}", file=sys.stderr)
     last: list = []
@@ -157,7 +158,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         nonlocal bar
         last[:] = [p]
         if bar is None:  # the study checked, the files ready: say what runs where
-            where = args.scheduler or f"{args.workers or os.cpu_count() or 1} local worker(s)"
+            where = args.scheduler or f"{workers} local worker(s)"
             print(
                 f"sweep on {study.robot}: {study.n_runs} runs ({study.samples} sampled"
                 f" plant(s) x {study.runs_per_sample}), sensing {', '.join(study.sensing)},"
@@ -178,7 +179,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         outcome = sweep.run(
-            study, args.out, workers=args.workers, scheduler=args.scheduler,
+            study, args.out, workers=workers, scheduler=args.scheduler,
             resume=args.resume, progress=progress, lockstep=not args.per_run,
         )  # fmt: skip
     except KeyboardInterrupt:

@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from . import _validation as check
 from ._model_checks import _FIX_IT, _check_flag
 from ._urdf_load import _captured_stderr, _Mimic, _urdf_mimics
 from .errors import ModelError, UnknownNameError
@@ -72,7 +73,7 @@ def load_example(name: str, *, fixed_base: bool) -> Example:
         arms = [n for n in sorted(ROBOTS) if not getattr(ROBOTS[n], "free_flyer", False)]
         floating = [n for n in sorted(ROBOTS) if getattr(ROBOTS[n], "free_flyer", False)]
         raise UnknownNameError(
-            f"unknown example robot {name!r}; known: {', '.join(arms)}; on a floating"
+            f"unknown example robot {check.quoted(name)}; known: {', '.join(arms)}; on a floating"
             f" base (with fixed_base=True): {', '.join(floating)}"
         )
     loader_cls = ROBOTS[name]

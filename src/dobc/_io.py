@@ -268,7 +268,7 @@ def _manifest_names(path: Path) -> list[str]:
             return []
         data = json.loads(path.read_text(encoding="utf-8"))
         names = data.get("files", []) if isinstance(data, dict) else []
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return []
     return [n for n in names if isinstance(n, str) and n and Path(n).name == n and n != path.name]
 

@@ -67,6 +67,46 @@ def _check_controllable(model: pin.Model, name: str) -> None:
                 f" with {joint.nv} degrees of freedom; every joint must be one actuated DOF"
                 f" (revolute, continuous, prismatic){mobile}"
             )
+    _check_limits(model, name)
+
+
+def _check_limits(model: pin.Model, name: str) -> None:
+    """Refuse limits that cannot be meant: a position range whose lower bound is above its
+    upper one, a NaN anywhere, a negative effort or velocity limit (urdfdom refuses most
+    of these in the text; a lower > upper pair and a model built in Python reach here).
+    lower = upper (0 and 0: no range given, see `dobc._urdf_load._default_limits`) and
+    infinite bounds are kept."""
+    lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    effort, velocity = np.asarray(model.effortLimit), np.asarray(model.velocityLimit)
+    for jname, joint in zip(list(model.names)[1:], model.joints[1:], strict=True):
+        iq, iv = (
+            slice(joint.idx_q, joint.idx_q + joint.nq),
+            slice(joint.idx_v, joint.idx_v + joint.nv),
+        )
+        where = f"robot {name!r}: joint {jname!r}"
+        for what, values in (
+            ("lower position limit", lo[iq]), ("upper position limit", hi[iq]),
+            ("effort limit", effort[iv]), ("velocity limit", velocity[iv]),
+        ):  # fmt: skip
+            if np.any(np.isnan(values)):
+                raise ModelError(f"{where} has a {what} that is not a number ({values.tolist()})")
+        if np.any(lo[iq] > hi[iq]):
+            a, b = lo[iq], hi[iq]
+            shown = (
+                f"lower = {a[0]:g} above upper = {b[0]:g}"
+                if joint.nq == 1
+                else (f"lower {a.tolist()} above upper {b.tolist()}")
+            )
+            raise ModelError(
+                f"{where} has an inverted position range ({shown}); a URDF <limit> gives"
+                " lower <= upper: swap them (or give lower = upper = 0 for no range)"
+            )
+        for what, values in (("effort", effort[iv]), ("velocity", velocity[iv])):
+            if np.any(values < 0):
+                raise ModelError(
+                    f"{where} has a negative {what} limit ({values.tolist()}); limits are"
+                    " magnitudes >= 0 (0: not given)"
+                )
 
 
 def _finite(arr: np.ndarray, what: str, **inputs: np.ndarray) -> np.ndarray:

@@ -102,6 +102,25 @@ def number(value: object, name: str) -> float:
         raise InvalidParameterError(f"{name} must be a number, got {_short(value)}") from exc
 
 
+def quoted(name: object) -> str:
+    """``name`` in quotes as it was typed: a backslash as one backslash (``repr`` would
+    double it), other printable characters as they are, a byte the locale could not
+    decode (a surrogate escape of ``sys.argv``) as ``\\xNN``, other unprintables by
+    their escape."""
+    if not isinstance(name, str):
+        return repr(name)
+    out = []
+    for ch in name:
+        code = ord(ch)
+        if 0xDC80 <= code <= 0xDCFF:
+            out.append(f"\\x{code - 0xDC00:02x}")
+        elif ch.isprintable():
+            out.append(ch)
+        else:
+            out.append(repr(ch)[1:-1])
+    return "'" + "".join(out) + "'"
+
+
 def names(values: Iterable[str], known: Iterable[str], what: str) -> list[str]:
     """Check each name is known; raise UnknownNameError listing the known ones."""
     from .errors import UnknownNameError
@@ -110,6 +129,6 @@ def names(values: Iterable[str], known: Iterable[str], what: str) -> list[str]:
     out = []
     for v in values:
         if v not in known_list:
-            raise UnknownNameError(f"unknown {what} {v!r}; known: {', '.join(known_list)}")
+            raise UnknownNameError(f"unknown {what} {quoted(v)}; known: {', '.join(known_list)}")
         out.append(v)
     return out

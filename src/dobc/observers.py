@@ -209,7 +209,7 @@ def _build_observer(
         if observer == "paper":
             raise InvalidParameterError(_paper_refusal(controller))
         raise UnknownNameError(
-            f"unknown observer {observer!r} for {controller}; known: {', '.join(known)}"
+            f"unknown observer {check.quoted(observer)} for {controller}; known: {', '.join(known)}"
         )
     if observer_bandwidth is None:
         raise InvalidParameterError(

@@ -42,6 +42,7 @@ with warnings.catch_warnings():
     from pinocchio.visualize import MeshcatVisualizer
 
 from . import _io, limits
+from . import _validation as check
 from ._viz_animation import _configurations, _positive, _resample, _times, _tracks, _trajectory
 from ._viz_html import _camera_script, offline_viewer
 from ._viz_scene import _load, _meshcat, camera_framing, visual_model
@@ -310,13 +311,14 @@ def _controller_spec(spec: str) -> tuple[str, str]:
     name, sep, observer = spec.strip().partition("+")
     if name not in names:
         raise UnknownNameError(
-            f"unknown controller {spec!r}; known: {', '.join(names)}, or NAME+OBSERVER of {known}"
+            f"unknown controller {check.quoted(spec)}; known: {', '.join(names)},"
+            f" or NAME+OBSERVER of {known}"
         )
     if not sep:
         observer = next(o for c, o in CONFIGURATIONS if c == name and o != "none")
     if (name, observer) not in CONFIGURATIONS:
         raise UnknownNameError(
-            f"unknown controller and observer {spec!r}; known: {known}"
+            f"unknown controller and observer {check.quoted(spec)}; known: {known}"
             f" (or a controller name alone: {', '.join(names)})"
         )
     return name, observer

@@ -57,6 +57,7 @@ from .store import (
     RUN_COLUMNS,
     _check_same_study,
     _exclusive,
+    _refuse_links,
     _RunsFile,
     _study_record,
     read_runs,
@@ -91,7 +92,9 @@ __all__ = [
     "SweepProgress",
     "SweepSummary",
     "check_scheduler",
+    "cores",
     "load_study",
+    "local_workers",
     "read_runs",
     "run",
     "run_row",
@@ -148,7 +151,8 @@ def run(
 ) -> SweepOutcome:
     """Run ``study``, appending each row to ``out/runs.csv`` as it finishes.
 
-    ``workers`` processes locally (default ``os.cpu_count()``), or the Dask cluster at
+    ``workers`` processes locally (default and at most: one a core, `local_workers`), or
+    the Dask cluster at
     ``scheduler`` (tcp://HOST:PORT). ``resume``: continue the study already in ``out``
     (refused if ``out/study.json`` records another one); without it an existing
     ``runs.csv`` is refused. A KeyboardInterrupt (also one raised by ``progress``)
@@ -172,9 +176,10 @@ def run(
             raise InvalidParameterError(
                 "--workers is for local runs; a cluster has the workers `dask worker` started"
             )
-    workers = _int((os.cpu_count() or 1) if workers is None else workers, "workers", 1)
+    workers = local_workers(workers)
     out_checked = _io.check_output_path(out, "--out", folder=True)
     _io.check_output_files(out_checked, _OUTPUT_FILES)
+    _refuse_links(out_checked)
     _check_robot(study)
     client = _connect(scheduler) if scheduler is not None else None  # before any file
     try:
@@ -182,6 +187,35 @@ def run(
     finally:
         if client is not None:
             client.close()
+
+
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity where the system has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+def local_workers(workers: int | None) -> int:
+    """The local worker processes `run` starts for ``workers`` (None: one a core): at most
+    one a core — the runs are CPU-bound, and more processes would only share the cores
+    (and each holds its own interpreter and models) — with a `UserWarning` saying so."""
+    n = cores()
+    if workers is None:
+        return n
+    workers = _int(workers, "workers", 1)
+    if workers > n:
+        import warnings
+
+        warnings.warn(
+            f"--workers {workers} is more than the {n} core(s) here: running {n} worker"
+            " process(es), as more would only share the cores",
+            UserWarning,
+            stacklevel=3,
+        )
+        return n
+    return workers
 
 
 def _run(study, out, workers, client, resume, progress, lockstep) -> SweepOutcome:

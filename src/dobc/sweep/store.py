@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import io
 import json
 import math
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from .. import _io
-from ..errors import InvalidParameterError, RobotFileNotFoundError
+from ..errors import InvalidParameterError, OutputError, RobotFileNotFoundError
 from ..results import VERDICTS as _VERDICTS
 from .study import PARAMETERS, Study
 
@@ -62,6 +63,25 @@ _FSYNC_PERIOD = 1.0  # [s]
 _OUTPUT_FILES = (
     _RUNS, _STUDY, "summary.md", "sweep_rms_error.png", "sweep_diverged.png", ".sweep.lock",
 )  # fmt: skip
+
+#: The files a sweep opens in place (appends to, reads back, locks) rather than replaces:
+#: a symlink among them would lead its writes outside ``--out``.
+_OPENED_FILES = (_RUNS, _STUDY, ".sweep.lock")
+
+
+def _refuse_links(out_dir: Path) -> None:
+    """`OutputError`, before any work, if a file of `_OPENED_FILES` in ``out_dir`` is a
+    symlink (left as it is, like the special files `_io.refuse_special` refuses)."""
+    for name in _OPENED_FILES:
+        p = out_dir / name
+        if p.is_symlink():
+            raise OutputError(
+                f"cannot use {p}: it is a symlink (to {os.readlink(p)}), not a regular file;"
+                " a sweep appends to and reads back only the files it wrote in --out (and"
+                " leaves this one alone)",
+                errno=errno.EINVAL,
+                filename=str(p),
+            )
 
 
 # ------------------------------------------------------------------ runs.csv
@@ -215,9 +235,10 @@ def _check_same_study(path: Path, study: Study) -> None:
         fmt = old["format"]
         if not isinstance(old_def, dict):
             raise TypeError(f"its study is a {type(old_def).__name__}, not a table")
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
         raise InvalidParameterError(
-            f"cannot resume: {path} is not a dobc study record ({exc})"
+            f"cannot resume: {path} is not a dobc study record"
+            f" ({'nested too deep to read' if isinstance(exc, RecursionError) else exc})"
         ) from None
     new_def = json.loads(json.dumps(study.to_json()))
     columns = old.get("columns")

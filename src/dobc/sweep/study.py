@@ -339,7 +339,8 @@ class Study:
         unknown = set(self.perturbation) - set(known)
         if unknown:
             raise UnknownNameError(
-                f"unknown perturbation parameter {sorted(unknown)[0]!r}; known: {', '.join(known)}"
+                f"unknown perturbation parameter {check.quoted(sorted(unknown)[0])};"
+                f" known: {', '.join(known)}"
             )
         if "payload_kg" in self.perturbation and PAYLOAD_FRACTION in self.perturbation:
             raise InvalidParameterError(
@@ -525,13 +526,44 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise RobotFileNotFoundError(f"--config file not found: {path}")
     try:
         with path.open("rb") as fh:
-            return tomllib.load(fh)
+            config = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise InvalidParameterError(f"{path} is not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib reads nested arrays and tables recursively
+        raise InvalidParameterError(
+            f"--config {path} nests arrays or inline tables deeper than can be read; a"
+            f" study.toml nests at most {_MAX_NESTING} levels"
+        ) from None
     except UnicodeDecodeError as exc:
         raise InvalidParameterError(
             f"--config {path} is not a TOML text file (not UTF-8: {exc.reason} at byte {exc.start})"
         ) from None
+    _check_nesting(config, f"--config {path}")
+    return config
+
+
+#: How deep a study's values may nest (a ``[perturbation]`` entry is 3 levels:
+#: table, key, ``{uniform = [a, b]}``; the pairs of ``controllers`` 2).
+_MAX_NESTING = 8
+
+
+def _check_nesting(value: object, what: str) -> None:
+    """Refuse (`InvalidParameterError`) tables and arrays nested past `_MAX_NESTING`
+    levels, naming the first key that does (checked without recursion)."""
+    stack: list[tuple[object, str, int]] = [(value, "", 0)]
+    while stack:
+        item, where, depth = stack.pop()
+        if depth > _MAX_NESTING:
+            raise InvalidParameterError(
+                f"{what}: {where or 'a value'} is nested {depth} levels deep, past the"
+                f" {_MAX_NESTING} levels a study.toml may nest"
+            )
+        if isinstance(item, dict):
+            stack.extend(
+                (v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in item.items()
+            )
+        elif isinstance(item, list):
+            stack.extend((v, f"{where}[{i}]", depth + 1) for i, v in enumerate(item))
 
 
 def load_study(
@@ -562,11 +594,16 @@ def load_study(
     """
     cfg: Mapping[str, Any] = {}
     if config is not None:
-        cfg = config if isinstance(config, Mapping) else _read_toml(Path(config))
+        if isinstance(config, Mapping):
+            _check_nesting(dict(config), "the study config")
+            cfg = config
+        else:
+            cfg = _read_toml(Path(config))
     unknown = [k for k in cfg if k not in CONFIG_KEYS]
     if unknown:
         raise UnknownNameError(
-            f"unknown key {unknown[0]!r} in the study config; valid keys: {', '.join(CONFIG_KEYS)}"
+            f"unknown key {check.quoted(unknown[0])} in the study config;"
+            f" valid keys: {', '.join(CONFIG_KEYS)}"
             f" (and in [perturbation]: {', '.join((*PARAMETERS, PAYLOAD_FRACTION))})"
         )
     pert = cfg.get("perturbation", {})

@@ -196,11 +196,12 @@ def summarize(out: str | os.PathLike[str]) -> SweepSummary:
         runs_total = int(record["runs"])
         study = Study.from_json(sj)
         pairs = list(study.controllers)
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
         if isinstance(exc, InvalidParameterError):
             raise InvalidParameterError(f"{study_path} records a bad study: {exc}") from None
+        why = "nested too deep to read" if isinstance(exc, RecursionError) else exc
         raise InvalidParameterError(
-            f"{study_path} is not a dobc study record ({type(exc).__name__}: {exc})"
+            f"{study_path} is not a dobc study record ({type(exc).__name__}: {why})"
         ) from None
     rows = read_runs(out_dir / _RUNS)
     split = len(study.sensing) > 1
