@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InvalidParameterError, OutputError, RobotFileNotFoundError
+from .errors import InvalidParameterError, OutputError
 
 __all__ = [
     "FORMAT_VERSION",
@@ -25,8 +25,8 @@ FORMAT_VERSION = 2
 _MAGIC = "dobc.Result"
 
 #: The most `Result.load` expands an npz's members to [bytes] (their sizes are read
-#: from the archive before anything is decompressed; the limit of a recorded run,
-#: `dobc.limits.MAX_RECORDED_BYTES`).
+#: from the archive and from each member's ``.npy`` header before anything is
+#: allocated; the limit of a recorded run, `dobc.limits.MAX_RECORDED_BYTES`).
 MAX_LOAD_BYTES = 2 * 1024**3
 #: Past ``_RATIO_FROM`` bytes, an archive that expands more than ``_MAX_RATIO``× is refused
 #: (recorded float arrays compress a few times, not a thousand).
@@ -301,94 +301,16 @@ class Result:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Result:
-        """Read a file written by `save`; refuse anything else (`InvalidParameterError`),
-        without expanding more than `MAX_LOAD_BYTES` of arrays."""
-        import json
-        import zipfile
-        import zlib
+        """Read a file written by `save`; refuse anything else (`InvalidParameterError`
+        naming the file, the key and what was expected), without expanding more than
+        `MAX_LOAD_BYTES` of arrays.
 
-        if not isinstance(path, str | os.PathLike):
-            raise InvalidParameterError(
-                f"path must be a file path (str or os.PathLike), got {type(path).__name__}"
-            )
-        p = Path(path)
-        if not p.is_file():
-            raise RobotFileNotFoundError(f"result file not found: {p}")
-        if not zipfile.is_zipfile(p):
-            raise InvalidParameterError(
-                f"{p} is not a readable dobc Result file (not an npz archive, as"
-                " Result.save writes)"
-            )
-        try:
-            with zipfile.ZipFile(p) as zf:
-                members = zf.infolist()
-            expanded = sum(m.file_size for m in members)
-            packed = max(sum(m.compress_size for m in members), 1)
-            if expanded > _RATIO_FROM and expanded > _MAX_RATIO * packed:
-                raise InvalidParameterError(
-                    f"{p} would expand {expanded / packed:.3g}× to {expanded / 1024**2:.4g}"
-                    f" MiB of arrays, more than {_MAX_RATIO}× its {packed / 1024**2:.3g} MiB:"
-                    " not a Result.save file (a zip bomb?)"
-                )
-            if expanded > MAX_LOAD_BYTES:
-                raise InvalidParameterError(
-                    f"{p} would expand to {expanded / 1024**2:.4g} MiB of arrays, more than"
-                    f" Result.load reads ({MAX_LOAD_BYTES / 1024**2:g} MiB,"
-                    " dobc.results.MAX_LOAD_BYTES)"
-                )
-            with np.load(p, allow_pickle=False) as z:
-                if "_magic" not in z or str(z["_magic"]) != _MAGIC:
-                    raise InvalidParameterError(f"{p} is not a dobc Result file")
-                if (
-                    "_version" not in z
-                    or z["_version"].ndim != 0
-                    or z["_version"].dtype.kind not in "iu"
-                ):
-                    raise InvalidParameterError(
-                        f"{p} is not a dobc Result file: _version is not a single integer"
-                    )
-                version = int(z["_version"])
-                if version != FORMAT_VERSION:
-                    raise InvalidParameterError(
-                        f"{p} has Result format version {version}; this dobc reads"
-                        f" version {FORMAT_VERSION}"
-                    )
-                arrays = {name: np.array(z[name]) for name in _ARRAYS}
-                for name, arr in arrays.items():
-                    expected = "b" if name == "saturated" else "f"
-                    if arr.dtype.kind != expected:
-                        raise InvalidParameterError(
-                            f"{p} is not a dobc Result file: {name} holds {arr.dtype}, not numbers"
-                        )
-                    dims = 1 if name == "t" else 2
-                    if arr.ndim != dims:
-                        raise InvalidParameterError(
-                            f"{p} is not a dobc Result file: {name} has shape {arr.shape},"
-                            f" not {dims}-D"
-                        )
-                for key in ("diverged", "reason", "info"):
-                    if key not in z or z[key].ndim != 0:
-                        raise InvalidParameterError(
-                            f"{p} is not a dobc Result file: {key} is not a single value"
-                        )
-                info = json.loads(str(z["info"]))
-                if not isinstance(info, dict):
-                    raise InvalidParameterError(
-                        f"{p} is not a dobc Result file: info is not a dict"
-                    )
-                return cls(
-                    **arrays,
-                    diverged=bool(z["diverged"]),
-                    reason=str(z["reason"]),
-                    info=info,
-                )
-        except (
-            OSError, ValueError, KeyError, EOFError, NotImplementedError, RuntimeError,
-            TypeError, IndexError, zipfile.BadZipFile, zlib.error,
-        ) as exc:  # fmt: skip
-            if isinstance(exc, InvalidParameterError):
-                raise
-            raise InvalidParameterError(f"{p} is not a readable dobc Result file: {exc}") from exc
+        Every key, dtype and shape is checked against the layout `save` writes
+        (dobc._result_format) — sizes from the members' ``.npy`` headers, before any
+        array is read — and t must be finite and increasing."""
+        from . import _result_format
+
+        return cls(**_result_format.read(path))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Result):
