@@ -374,3 +374,30 @@ def lock_joints(
         tuple(base),
         tuple(massless_locked),
     )
+
+
+def _data_bytes(nv: int) -> int:
+    """Memory of one Pinocchio ``Data`` of a model with ``nv`` degrees of freedom [bytes],
+    about: its four nv × nv × nv float64 tensors of second-order derivatives (the rest is
+    O(nv²), within 10 % of it from nv = 50 on)."""
+    return 32 * int(nv) ** 3
+
+
+def _check_model_size(model: pin.Model, name: str) -> None:
+    """Refuse (`dobc.errors.TooLargeError`) a model whose Pinocchio ``Data`` would take
+    more than `dobc.limits.MAX_MODEL_BYTES`, from its nv alone: before any ``createData``,
+    which would allocate it (or fail with a bare ``MemoryError``)."""
+    from . import limits
+    from .errors import TooLargeError
+
+    size = _data_bytes(model.nv)
+    if size <= limits.MAX_MODEL_BYTES or limits.allow_large():
+        return
+    most = int((limits.MAX_MODEL_BYTES / 32) ** (1 / 3) + 1e-9)
+    raise TooLargeError(
+        f"robot {name!r} has {model.nv} degrees of freedom: each Pinocchio Data of its"
+        f" model would take about {size / 1024**3:.3g} GiB (32·nv³ bytes), more than the"
+        f" limit of {limits.MAX_MODEL_BYTES / 1024**3:g} GiB (dobc.limits.MAX_MODEL_BYTES,"
+        f" at most {most} degrees of freedom); set {limits.ALLOW_LARGE_ENV}=1 to load it"
+        " anyway"
+    )

@@ -8,7 +8,9 @@ The contract, for every command:
   malformed command line, a second line pointing to ``dobc <command> --help``; never a
   traceback. Bad input is a `DOBCError` from the library, an argparse error, or an
   `OSError` about a path given on the command line (``--out`` that cannot be written:
-  a file in the way, no permission, a full disk);
+  a file in the way, no permission, a full disk); a run past `dobc.limits` opted into
+  with ``DOBC_ALLOW_LARGE=1`` that the machine cannot hold (a `MemoryError`) is one
+  line too, what could not be allocated and which function asked for it;
 - exit 1 on a failure that is not the user's: one line naming the exception, the
   traceback only with ``--debug`` (accepted before or after the command's name);
 - exit 130 on Ctrl-C, one line.
@@ -480,6 +482,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
         print(f"dobc {command}: error: {_one_line(exc) or type(exc).__name__}", file=sys.stderr)
         return 2
+    except MemoryError as exc:  # the machine's memory, not a bug: one line, exit 2
+        if args.debug:
+            traceback.print_exc()
+        print(f"dobc {command}: error: {_out_of_memory(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"dobc {command}: interrupted", file=sys.stderr)
         return 130
@@ -502,6 +509,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _internal(command, exc, args.debug)
     except Exception as exc:
         return _internal(command, exc, args.debug)
+
+
+def _out_of_memory(exc: MemoryError) -> str:
+    """The line for a `MemoryError`: what could not be allocated (numpy's message gives
+    the size and shape) and the innermost function of dobc that asked for it."""
+    where = ""
+    for frame, _ in traceback.walk_tb(exc.__traceback__):
+        module = str(frame.f_globals.get("__name__", ""))
+        if module == "dobc" or module.startswith("dobc."):
+            code = frame.f_code
+            where = f"{module}.{getattr(code, 'co_qualname', code.co_name)}"
+    detail = _one_line(exc, 300) or "an allocation failed"
+    asked = f" (asked for by {where})" if where else ""
+    return f"out of memory: {detail}{asked}; the run is too large for this machine"
 
 
 def _internal(command: str, exc: BaseException, debug: bool) -> int:

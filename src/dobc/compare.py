@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from . import _io, plots
+from . import _io, limits, plots
 from .controllers import (
     ComputedTorqueController,
     Controller,
@@ -36,7 +36,7 @@ from .errors import InvalidParameterError, UnknownNameError
 from .gains import DOBCStabilityWarning, default_gains, stability_warnings
 from .results import Result
 from .robot import RobotModel
-from .scenarios import Scenario
+from .scenarios import Scenario, _check_runs, _stable_step
 from .sensing import PRESETS, Sensing
 from .simulate import simulate
 
@@ -214,6 +214,15 @@ def compare(
             f"sensing {sensing_name(sens)!r} models a sampled loop (encoders, delays in"
             " control periods): pass mode='sampled', or sensing None"
         )
+    # the size of the runs, from the scenario alone: before any gains are designed
+    if mode == "continuous":
+        limits.check_run(
+            scenario.duration, 1e-3, nv=scenario.nominal.nv, what="each run",
+            names="duration / record_dt",
+        )  # fmt: skip
+    else:
+        nv, h = scenario.nominal.nv, _stable_step(scenario.plant)
+        _check_runs(scenario.duration, scenario.dt, nv, h)
     say = progress or (lambda _m: None)
     results: dict[tuple[str, str], Result] = {}
     rows: list[dict] = []

@@ -21,6 +21,7 @@ from .errors import TooLargeError
 __all__ = [
     "ALLOW_LARGE_ENV",
     "MAX_ANIMATION_FRAMES",
+    "MAX_MODEL_BYTES",
     "MAX_PLANT_STEPS",
     "MAX_RECORDED_BYTES",
     "MAX_SWEEP_RUNS",
@@ -46,6 +47,13 @@ MAX_SWEEP_RUNS = 10**6
 #: Frames of an animation beyond the samples it is made of (more frames than recorded
 #: samples only interpolates): 20 minutes at 30 frames a second.
 MAX_ANIMATION_FRAMES = 36_000
+
+#: Memory of one Pinocchio ``Data`` of a robot's model [bytes], estimated from nv before
+#: any is made (`dobc._urdf_load._data_bytes`): its four nv × nv × nv tensors of
+#: second-order derivatives make it about 32·nv³ bytes — 0.86 GB at nv = 300, 32 GB at
+#: nv = 1000 — and dobc keeps several a run (nominal model, true plant, controllers).
+#: 1 GiB admits up to 322 degrees of freedom.
+MAX_MODEL_BYTES = 1024**3
 
 #: Bytes a run records per row and joint: ten float64 arrays (t, q, v, q_d, v_d, E,
 #: τ, d, d̂ and the simulator's working rows).

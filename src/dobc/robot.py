@@ -35,11 +35,17 @@ from ._model_checks import (
 from ._perturb import perturbed_model
 from ._urdf_load import MimicPolicy as MimicPolicy
 from ._urdf_load import _captured_stderr as _captured_stderr
+from ._urdf_load import _check_model_size, _Mimic, _parse_urdf, _urdf_mimics, lock_joints
 from ._urdf_load import _default_limits as _default_limits
-from ._urdf_load import _Mimic, _parse_urdf, _urdf_mimics, lock_joints
 from .errors import InvalidParameterError, RobotFileNotFoundError
 
-__all__ = ["RobotModel", "example_robot_names"]
+__all__ = ["MAX_PAYLOAD_RATIO", "RobotModel", "example_robot_names"]
+
+#: Heaviest payload `RobotModel.perturbed` (and the scenario's ``payload_kg``) puts on a
+#: robot: this many times the mass of its moving bodies. Real arms carry at most a few
+#: times their own mass; 10⁶ to 10¹⁰ times it leaves a mass matrix too ill-conditioned to
+#: simulate, which the model checks would blame on the robot.
+MAX_PAYLOAD_RATIO = 1000.0
 
 
 def example_robot_names(*, fixed_base: bool = False) -> list[str]:
@@ -90,6 +96,10 @@ class RobotModel:
 
     Arrays follow Pinocchio's joint order (``model.joints[1:]``): configurations
     have size `nq`, velocities, accelerations, torques and errors size `nv`.
+
+    A model whose Pinocchio ``Data`` would take more than `dobc.limits.MAX_MODEL_BYTES`
+    (about 32·nv³ bytes: past 322 degrees of freedom) is refused with a
+    `dobc.errors.TooLargeError` before any is made, unless ``DOBC_ALLOW_LARGE=1``.
     """
 
     def __init__(
@@ -106,6 +116,7 @@ class RobotModel:
             raise InvalidParameterError(
                 f"model must be a pinocchio.Model, got {type(model).__name__}"
             )
+        _check_model_size(model, name or model.name)  # before any Data is made
         _check_controllable(model, name or model.name)
         _check_inertias(model, name or model.name)
         self.model: pin.Model = model
@@ -265,6 +276,8 @@ class RobotModel:
         mimics: Sequence[_Mimic] = (),
         massless: MimicPolicy = "refuse",
     ) -> RobotModel:
+        if massless == "lock":  # which joints move no mass is measured on a Data of it
+            _check_model_size(model, model.name)
         done = lock_joints(
             model, visual_model, locked_joints, reference_configuration,
             fixed_base=fixed_base, mimic=mimic, mimics=mimics, massless=massless,
@@ -489,12 +502,14 @@ class RobotModel:
             Factor on every body's rotational inertia about its centre of mass
             (default: ``mass_scale``, a uniform change of density) [-].
         payload_kg
-            A point mass [kg] fixed on ``payload_frame``.
+            A point mass [kg] fixed on ``payload_frame``: at most `MAX_PAYLOAD_RATIO` ×
+            `total_mass` (an `InvalidParameterError` past it).
         payload_frame
             Frame carrying the payload (default: the last link, the last body frame).
         payload_offset
             Position of the payload in that frame [m].
         """
+        _check_payload(self, payload_kg)
         model = perturbed_model(
             self, mass_scale=mass_scale, inertia_scale=inertia_scale, payload_kg=payload_kg,
             payload_frame=payload_frame, payload_offset=payload_offset,
@@ -553,3 +568,21 @@ class RobotModel:
 
     def __repr__(self) -> str:
         return f"RobotModel({self.name!r}, nq={self.nq}, nv={self.nv})"
+
+
+def _check_payload(robot: RobotModel, payload_kg: object, name: str = "payload_kg") -> None:
+    """Refuse a payload heavier than `MAX_PAYLOAD_RATIO` × the robot's moving mass (an
+    `InvalidParameterError` naming ``name``, the value and the range); a value that is
+    not a number is left to `dobc._perturb.perturbed_model`'s check."""
+    try:
+        kg = float(payload_kg)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return
+    mass = robot.total_mass()
+    if kg > MAX_PAYLOAD_RATIO * mass:
+        raise InvalidParameterError(
+            f"{name} must be between 0 and {MAX_PAYLOAD_RATIO * mass:.3g} kg"
+            f" ({MAX_PAYLOAD_RATIO:g} × the {mass:.3g} kg the joints of {robot.name!r} move),"
+            f" got {kg:.3g} kg: heavier, the arm's mass matrix is too ill-conditioned to"
+            " simulate"
+        )

@@ -17,11 +17,13 @@ import numpy as np
 from . import _validation as check
 from . import limits, sizing
 from . import two_link as tl
+from ._crba import _crba
 from ._integrate import DEFAULT_SUBSTEP
+from ._perturb import perturbed_model
 from .errors import InvalidParameterError, RobotFileNotFoundError
 from .friction import Friction, KarnoppRevised
-from .plant import Plant, StepTorque
-from .robot import RobotModel, example_robot_names
+from .plant import RK4_STABILITY_LIMIT, STABLE_STEP_SAFETY, Plant, StepTorque
+from .robot import RobotModel, _check_payload, example_robot_names
 from .trajectories import Sinusoid, Trajectory
 
 __all__ = [
@@ -192,6 +194,65 @@ def _friction(size: sizing.ArmSize) -> KarnoppRevised:
     return KarnoppRevised(coulomb, viscous)
 
 
+def _check_runs(
+    duration: float, dt: float, nv: int, stable_step: float, what: str = "each run"
+) -> None:
+    """Refuse (`dobc.errors.TooLargeError`) sampled runs of ``duration`` at ``dt`` [s] on
+    ``nv`` joints past `dobc.limits`, at the substeps `dobc.simulate` takes by default:
+    RK4 steps of at most 0.25 ms and at most ``stable_step`` [s], the plant's
+    `Plant.max_stable_step` (which the message gives when it is the shorter)."""
+    plain = max(1, math.ceil(dt / DEFAULT_SUBSTEP - 1e-9))
+    substeps = max(1, math.ceil(dt / min(DEFAULT_SUBSTEP, stable_step) - 1e-9))
+    if substeps > plain:
+        what = (
+            f"{what} (RK4 steps of {dt / substeps:.3g} s, the longest stable under the true"
+            " plant's viscous damping, Plant.max_stable_step; friction=False, CLI"
+            " --no-friction, removes the scenario's)"
+        )
+    limits.check_run(duration, dt, substeps=substeps, nv=nv, what=what)
+
+
+def _stable_step(plant: object) -> float:
+    """`Plant.max_stable_step` of a `Plant`; inf for any other plant, which integrates
+    itself (`dobc.simulate` counts it at the default 0.25 ms steps)."""
+    return plant.max_stable_step() if isinstance(plant, Plant) else math.inf
+
+
+def _true_stable_step(
+    nominal: RobotModel,
+    friction: Friction | None,
+    urdf_dynamics: bool,
+    *,
+    mass_scale: float,
+    payload_kg: float,
+    payload_frame: str | None,
+) -> float:
+    """`Plant.max_stable_step` of the true plant ``Plant(nominal.perturbed(mass_scale=...,
+    payload_kg=..., payload_frame=...), friction=..., joint_dynamics=urdf_dynamics)``
+    before either is built: the true model's M at the reference configuration computed on
+    the nominal model's Data (the same joints, so the same layout), so that runs too stiff
+    to simulate are refused before the true plant's model is checked and its Data made.
+    inf where M is not positive definite (the true plant's checks say what is wrong)."""
+    b = np.zeros(nominal.nv) if friction is None else np.array(friction.viscous, dtype=float)
+    if urdf_dynamics:
+        damping = nominal.joint_damping
+        b = b + np.where(np.isfinite(damping) & (damping > 0), damping, 0.0)
+    if not np.any(b > 0):
+        return math.inf
+    model = perturbed_model(
+        nominal, mass_scale=mass_scale, inertia_scale=None, payload_kg=payload_kg,
+        payload_frame=payload_frame, payload_offset=(0.0, 0.0, 0.0),
+    )  # fmt: skip
+    try:
+        with np.errstate(all="ignore"):
+            M = np.array(_crba(model, nominal.data, nominal.reference_configuration))
+            Linv = np.linalg.inv(np.linalg.cholesky(0.5 * (M + M.T)))
+            rate = float(np.max(np.linalg.eigvalsh(Linv @ np.diag(b) @ Linv.T)))
+    except np.linalg.LinAlgError:
+        return math.inf
+    return STABLE_STEP_SAFETY * RK4_STABILITY_LIMIT / rate if rate > 0 else math.inf
+
+
 def make_scenario(
     robot: str | os.PathLike[str] | RobotModel,
     *,
@@ -230,6 +291,12 @@ def make_scenario(
     sized from the arm, and often not of the arm modelled — xarm7's URDF gives its wrist
     1 N·m of friction where the motion needs 0.005 N·m, on a link whose URDF inertia
     leaves out the motor's (no controller at 1 kHz tracks that joint; README).
+
+    Runs past `dobc.limits` are refused from the numbers and the robot's nv, and at the
+    substeps `dobc.simulate` will take — fewer than 0.25 ms steps where the true plant's
+    viscous damping is stiff (`Plant.max_stable_step`) — before the true plant is built;
+    ``payload_kg`` at most `dobc.robot.MAX_PAYLOAD_RATIO` × the nominal arm's moving
+    mass, before the arm is sized.
     """
     # every number first, before a robot takes a second to load
     dt = check.positive_scalar(dt, "dt")
@@ -262,6 +329,8 @@ def make_scenario(
             " joints; it locks none (lock joints of a URDF or example robot instead)"
         )
     limits.check_run(T, dt, substeps=substeps, nv=nominal.nv, what="each run of the scenario")
+    if payload_kg is not None:  # its range is the arm's: checked before the arm is sized
+        _check_payload(nominal, payload_kg, "payload_kg (CLI: --payload)")
     name = nominal.name if isinstance(spec, RobotModel) else robot_label(spec)
     notes: list[str] = []
     if nominal.unlimited_joints:
@@ -302,15 +371,20 @@ def make_scenario(
         frame = payload_frame if payload_frame is not None else size.tip_frame
         payload = PAYLOAD_FRACTION * size.moving_mass if payload_kg is None else payload_kg
         ms = MASS_SCALE if mass_scale is None else mass_scale
+        fric = _friction(size) if friction else None
+        h = _true_stable_step(
+            nominal, fric, urdf_dynamics, mass_scale=ms, payload_kg=payload, payload_frame=frame
+        )
+        _check_runs(T, dt, nominal.nv, h, "each run of the scenario")  # before the true plant
         true = nominal.perturbed(
             mass_scale=ms, payload_kg=payload, payload_frame=frame, name=f"{name} (true plant)"
         )
-        fric = _friction(size) if friction else None
         sign = np.where(np.arange(nominal.nv) % 2, -1.0, 1.0)
         step = _bounded(STEP_FRACTION, size) * sign
         effort, velocity_limit = size.effort_limit, size.velocity_limit
     ext = StepTorque(step, time=T / 2) if external_torque else None
     plant = Plant(true, friction=fric, external_torque=ext, joint_dynamics=urdf_dynamics)
+    _check_runs(T, dt, plant.nv, _stable_step(plant), "each run of the scenario")
     if urdf_dynamics and plant.joint_dynamics is not None:
         notes.append("the true plant applies the URDF's joint damping and friction")
     description = {

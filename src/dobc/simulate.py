@@ -17,8 +17,9 @@ stores the reference's amplitude per joint in ``info["reference_amplitude"]``, w
 
 from __future__ import annotations
 
+import contextlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Literal
 
 import numpy as np
@@ -35,7 +36,7 @@ from ._run import (
     default_velocity_bound,
 )
 from .controllers import Controller
-from .errors import InvalidParameterError
+from .errors import InvalidParameterError, TooLargeError
 from .plant import Plant
 from .results import Result
 from .robot import RobotModel
@@ -352,10 +353,11 @@ class Simulator:
             self._sensing_loop = loop
             info["sensing"] = repr(sensing)
         # the record: [q, v] and the controller's StepOutput.record, a row a period
-        self._qv = np.empty((N, nq + nv))
-        self._rec = np.empty((N, controller.output.record.size))
         limited = plant.torque_limit is not None or controller.torque_limit is not None
-        self._sat = np.zeros((N, nv), dtype=bool) if limited else None
+        with _record_memory(N, nv):
+            self._qv = np.empty((N, nq + nv))
+            self._rec = np.empty((N, controller.output.record.size))
+            self._sat = np.zeros((N, nv), dtype=bool) if limited else None
         self._n = 0
         self._done = False
         self.diverged = False
@@ -548,10 +550,27 @@ class Simulator:
         return measure
 
 
+@contextlib.contextmanager
+def _record_memory(rows: int, nv: int) -> Iterator[None]:
+    """Allocating a run's record of ``rows`` rows: a `MemoryError` (past `dobc.limits`
+    with ``DOBC_ALLOW_LARGE=1``, more than the machine holds) becomes a `TooLargeError`
+    that gives the figure."""
+    try:
+        yield
+    except MemoryError as exc:
+        detail = " ".join(str(exc).split()) or "an allocation failed"
+        raise TooLargeError(
+            f"out of memory: the run's record of {rows:.3g} rows of {nv} joints could not"
+            f" be allocated ({detail}); the run is too large for this machine: shorten it"
+            " or lengthen dt"
+        ) from exc
+
+
 def _sample_reference(reference, r0, N: int, dt: float, nq: int, nv: int, model) -> tuple:
     """(q_d, v_d, a_d) at the N sample instants k dt, the first k where one is not
     finite (N if none) and the amplitude of the finite part (`_reference_amplitude`)."""
-    qd, vd, ad = np.empty((N, nq)), np.empty((N, nv)), np.empty((N, nv))
+    with _record_memory(N, nv):
+        qd, vd, ad = np.empty((N, nq)), np.empty((N, nv)), np.empty((N, nv))
     qd[0], vd[0], ad[0] = r0
     try:
         for k in range(1, N):

@@ -166,8 +166,7 @@ class ArmSize:
 
 
 def _gravity_capacity(robot: RobotModel, q: np.ndarray) -> np.ndarray:
-    model = robot.model
-    data = model.createData()
+    model, data = robot.model, robot.data  # (a Data of a long arm is large: not another)
     # data.mass[j], data.com[j]: mass and centre of mass of subtree j, the centre in joint
     # j's own frame (so its norm is the distance from the joint)
     pin.centerOfMass(model, data, q, True)
