@@ -49,6 +49,7 @@ from typing import Any
 from .. import _io
 from ..errors import InvalidParameterError
 from .backends import _connect, _dask_rows, _local_rows, _Unreturned, check_scheduler
+from .config import load_study
 from .runs import _check_robot, run_row, run_rows
 from .store import (
     _OUTPUT_FILES,
@@ -72,7 +73,6 @@ from .study import (
     Distribution,
     Study,
     _int,
-    load_study,
     scenario,
 )
 from .study import PAYLOAD_FRACTION as PAYLOAD_FRACTION
