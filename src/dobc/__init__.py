@@ -5,6 +5,7 @@ from . import (
     friction,
     gains,
     limits,
+    members,
     plants,
     scenarios,
     sensing,
@@ -34,6 +35,7 @@ from .errors import (
     UnknownNameError,
 )
 from .gains import DOBCStabilityWarning, check_gains, default_controller, default_gains
+from .members import Law, ObserverLaw, register
 from .observers import Observer, PaperObserver, TorqueNDOB
 from .plant import JointDynamics, Plant, StepTorque
 from .results import LOST_FRACTION, VERDICTS, Result
@@ -54,8 +56,10 @@ __all__ = [
     "DimensionError",
     "InvalidParameterError",
     "JointDynamics",
+    "Law",
     "ModelError",
     "Observer",
+    "ObserverLaw",
     "OutputError",
     "PDPlusController",
     "PaperDOBController",
@@ -83,7 +87,9 @@ __all__ = [
     "friction",
     "gains",
     "limits",
+    "members",
     "plants",
+    "register",
     "scenarios",
     "sensing",
     "sensing_study",

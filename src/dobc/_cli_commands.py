@@ -57,6 +57,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     out = _io.check_output_path(args.out, "--out", folder=True)  # created when written
     _check_plant(args.plant)  # a missing extra fails before the robot loads
     _io.check_output_files(out, (*compare.OUTPUT_FILES, compare.MANIFEST))
+    pairs = compare.CONFIGURATIONS
+    if args.controllers:  # names checked before the robot loads
+        pairs = tuple(dict.fromkeys(compare.parse_pair(spec) for spec in args.controllers))
     sc = scenarios.make_scenario(
         args.robot,
         payload_kg=args.payload,
@@ -77,12 +80,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     for note in sc.notes:  # said once: what the scenario derived for this arm
         print(f"note: {note}", file=sys.stderr)
     print(
-        f"comparing {len(compare.CONFIGURATIONS)} controller x observer pairs on {sc.name}"
+        f"comparing {len(pairs)} controller x observer pair(s) on {sc.name}"
         f" (nv = {sc.nominal.nv}), {sc.duration:g} s at {1 / sc.dt:g} Hz, sensing {args.sensing}",
         file=sys.stderr,
     )
     comp = compare.compare(
-        sc, progress=lambda msg: print(f"  {msg}", file=sys.stderr), sensing=args.sensing
+        sc, pairs, progress=lambda msg: print(f"  {msg}", file=sys.stderr), sensing=args.sensing
     )
     files = compare.write(comp, out)
     print(comp.markdown())

@@ -147,6 +147,9 @@ def stability_warnings(
     q = robot.reference_configuration if q is None else check.vector(q, robot.nq, "q")
     out: list[str] = []
     name = type(controller).__name__
+    unmodelled = _unmodelled(controller)
+    if unmodelled is not None:  # its own loop linearised, rather than another law's analysis
+        return _linearised_warnings(controller, unmodelled, dt, q, sens)
 
     # the law's modes
     law_modes: tuple[np.ndarray, np.ndarray, float] | None = None
@@ -298,6 +301,52 @@ def stability_warnings(
     if sens is not None:
         out += _sensing_warnings(controller, law_modes, dt, sens, q, undamped=undamped)
     return out
+
+
+def _linearised_warnings(
+    controller: Controller, who: str, dt: float | None, q: np.ndarray, sens: Sensing | None
+) -> list[str]:
+    """The check of a law or observer the closed forms do not model (``who`` names it):
+    its own sampled loop linearised at rest (`dobc._linearise.loop_growth`)."""
+    if dt is None:
+        return [
+            f"stability_warnings could not check {who}: it is judged by linearising its"
+            " sampled loop, which needs control_period"
+        ]
+    from ._linearise import loop_growth
+
+    sigma = loop_growth(controller, dt, q)
+    out = []
+    if not sigma < 0:
+        out.append(
+            f"{who}: its sampled loop at dt = {dt:g} s, linearised at rest on the nominal"
+            f" model, is unstable: a mode grows like e^(σt), σ = {sigma:.3g}/s (the"
+            " controller's own step and an RK4 of the model, differentiated numerically);"
+            " lower its gains or its observer's, or check the signs of its equations"
+        )
+    if sens is not None:
+        out.append(
+            f"stability_warnings checked {who} without the sensing's delays and velocity"
+            " filter (its loop is linearised on the true state): simulate it through the"
+            " sensing to judge them"
+        )
+    return out
+
+
+def _unmodelled(controller: Controller) -> str | None:
+    """What the closed-form checks below cannot judge in ``controller`` (a law or
+    observer other than the built-ins they model: they read the built-ins' gains and
+    error dynamics), or None."""
+    from . import _step
+    from .members.controller import MemberController
+
+    if isinstance(controller, MemberController):
+        return f"the law {controller.law_class.__name__} ({controller.name!r})"
+    if _step.law_code(controller) is None:
+        return f"{type(controller).__name__}'s own law"
+    if controller.observer is not None and _step.observer_code(controller.observer) is None:
+        return f"the observer {type(controller.observer).__name__}"
+    return None
 
 
 def _worst_mode(

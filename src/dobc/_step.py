@@ -479,11 +479,26 @@ def generic_step(ctrl: Controller) -> Step:
 
 # ------------------------------------------------------------------ which step
 def build(ctrl: Controller) -> Step:
+    from .members.controller import MemberController
+
+    if isinstance(ctrl, MemberController):
+        from .members.compile import member_step
+
+        return member_step(ctrl)
     law = law_code(ctrl)
     obs = observer_code(ctrl.observer)
     if law is None or obs is None or (law == eq.CT and obs == eq.PAPER_OBSERVER):
         return generic_step(ctrl)
     return fast_step(ctrl, law, obs)
+
+
+def same_kind(ctrl: Controller, step: Step) -> bool:
+    """Whether ``step`` is still the kind of step ``ctrl`` takes (a reset re-arms it)."""
+    from .members.controller import MemberController
+
+    if isinstance(ctrl, MemberController):
+        return True
+    return (law_code(ctrl) is not None) == step.fast
 
 
 def law_code(ctrl: Controller) -> int | None:

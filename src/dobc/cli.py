@@ -193,6 +193,14 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
         " the gains are designed for it",
         default="ideal",
     )
+    cmp_.add_argument(
+        "--controllers",
+        nargs="+",
+        metavar="NAME[+OBSERVER]",
+        help="the pairs to compare (default: the nine built-in pairs, in the table's order);"
+        " a name alone takes its observer, NAME+none none; a law or observer of your own by"
+        " its registered name or as module:Class",
+    )
     cmp_.add_argument("--no-friction", action="store_true", help="no friction in the true plant")
     cmp_.add_argument("--no-external-torque", action="store_true", help="no external torque step")
     cmp_.set_defaults(func=_cmd_compare)

@@ -25,6 +25,7 @@ from typing import Literal
 import numpy as np
 
 from . import _io, limits, plots
+from . import _validation as check
 from .controllers import (
     ComputedTorqueController,
     Controller,
@@ -34,6 +35,7 @@ from .controllers import (
 )
 from .errors import InvalidParameterError, UnknownNameError
 from .gains import DOBCStabilityWarning, default_gains, stability_warnings
+from .members.law import is_member_name, law_names, observer_names
 from .results import Result
 from .robot import RobotModel
 from .scenarios import Scenario, _check_runs, _stable_step
@@ -103,16 +105,29 @@ def make_controller(
 ) -> Controller:
     """A controller by name with `default_gains` for ``robot`` (``overrides`` replace them).
 
-    ``name`` ∈ paper, damped_dob, computed_torque, pd_plus; ``observer`` ∈ none, paper,
-    ndob (paper only with the paper and damped laws). The gains are designed for
+    ``name`` ∈ paper, damped_dob, computed_torque, pd_plus, or a member law: a name
+    `dobc.register` knows (``slotine_li``, yours) or an import path ``"module:Class"``;
+    ``observer`` ∈ none, paper, ndob (paper only with the paper and damped laws) or a
+    member observer the same way. A member's gains come from its design rule
+    (`dobc.default_gains`). The gains are designed for
     ``sensing`` (a `dobc.Sensing` or a preset's name, `dobc.sensing.PRESETS`; None or
     ``"ideal"``: the true state, as without it).
     """
-    if name not in _CONTROLLERS:
-        raise UnknownNameError(f"unknown controller {name!r}; known: {', '.join(_CONTROLLERS)}")
-    if observer not in _OBSERVERS:
-        raise UnknownNameError(f"unknown observer {observer!r}; known: {', '.join(_OBSERVERS)}")
+    if name not in _CONTROLLERS and not is_member_name(name, "law"):
+        raise UnknownNameError(
+            f"unknown controller {check.quoted(name)}; known:"
+            f" {', '.join((*_CONTROLLERS, *law_names()))}, or an import path 'module:Class'"
+            " of a dobc.Law"
+        )
+    if observer not in _OBSERVERS and not is_member_name(observer, "observer"):
+        raise UnknownNameError(
+            f"unknown observer {check.quoted(observer)}; known:"
+            f" {', '.join(dict.fromkeys((*_OBSERVERS, *observer_names())))}, or an import"
+            " path 'module:Class' of a dobc.ObserverLaw"
+        )
     sens = Sensing.of(sensing)
+    if name not in _CONTROLLERS or observer not in _OBSERVERS:
+        return _member_controller(name, observer, robot, control_period, sens, overrides)
     designed = default_gains(robot, control_period, controller=name, sensing=sens)
     g: dict = {**designed, **overrides}
     obs = None if observer == "none" else observer
@@ -131,6 +146,89 @@ def make_controller(
     if name == "damped_dob":
         return cls(robot, g["kp"], g["kd"], bandwidth, observer=obs)
     return cls(robot, g["kp"], g["kd"], observer=obs, observer_bandwidth=bandwidth)
+
+
+def parse_pair(spec: str) -> tuple[str, str]:
+    """``NAME`` or ``NAME+OBSERVER`` as a (controller, observer) pair of `make_controller`.
+
+    Built-in pairs are those of `CONFIGURATIONS`; ``NAME`` alone is that controller with
+    its disturbance observer (``paper`` and ``damped_dob`` take ``paper``,
+    ``computed_torque`` and ``pd_plus`` ``ndob``); ``NAME+none`` has none. A member law
+    (a registered name or ``"module:Class"``) takes ``ndob`` alone, or any member
+    observer; a built-in law takes a member observer too.
+    """
+    if not isinstance(spec, str):
+        raise InvalidParameterError(f"controller must be a str, got {type(spec).__name__}")
+    known = ", ".join(f"{c}+{o}" for c, o in CONFIGURATIONS)
+    names = list(dict.fromkeys(c for c, _ in CONFIGURATIONS))
+    name, sep, observer = spec.strip().partition("+")
+    member_law = name not in names and is_member_name(name, "law")
+    if name not in names and not member_law:
+        raise UnknownNameError(
+            f"unknown controller {check.quoted(spec)}; known: {', '.join(names)},"
+            f" {', '.join(law_names())}, or NAME+OBSERVER of {known} (a law or observer of"
+            " your own: a registered name or 'module:Class')"
+        )
+    if not sep:
+        observer = (
+            "ndob"
+            if member_law
+            else next(o for c, o in CONFIGURATIONS if c == name and o != "none")
+        )
+    member_obs = observer not in _OBSERVERS and is_member_name(observer, "observer")
+    if not member_law and not member_obs and (name, observer) not in CONFIGURATIONS:
+        raise UnknownNameError(
+            f"unknown controller and observer {check.quoted(spec)}; known: {known}"
+            f" (or a controller name alone: {', '.join(names)})"
+        )
+    if observer not in _OBSERVERS and not member_obs:
+        raise UnknownNameError(
+            f"unknown observer {check.quoted(observer)} in {check.quoted(spec)}; known:"
+            f" {', '.join(dict.fromkeys((*_OBSERVERS, *observer_names())))}, or 'module:Class'"
+        )
+    return name, observer
+
+
+def _member_controller(
+    name: str,
+    observer: str,
+    robot: RobotModel,
+    dt: float,
+    sens: Sensing,
+    overrides: dict[str, object],
+) -> Controller:
+    """`make_controller` where the law or the observer is a member (`dobc.members`):
+    a member law with any observer but the paper's, or a built-in law beside a member
+    observer (through its `Observer` wrapper)."""
+    from .gains import observer_gains
+    from .members import MemberObserver, resolve_law, resolve_observer
+
+    if observer == "paper":
+        raise InvalidParameterError(
+            f"{name} cannot use the paper's observer: its ż (paper (8)) assumes the paper's"
+            " law; use observer 'ndob' (it needs only the applied torque) or another"
+        )
+    if name == "paper":
+        raise UnknownNameError(
+            "the paper's law takes observer 'none' or 'paper' (its observer assumes its law)"
+        )
+    designed = default_gains(robot, dt, controller=name, sensing=sens)
+    g: dict = {**designed, **overrides}
+    obs = None
+    if observer != "none":
+        cls = resolve_observer(observer)
+        obs = cls(**observer_gains(cls, robot, np.asarray(g["observer_bandwidth"]), dt))
+    if name in _CONTROLLERS:  # a built-in law beside a member observer
+        wrapped = None if obs is None else MemberObserver(robot, obs)
+        ctrl_cls = {
+            "damped_dob": DampedDOBController,
+            "computed_torque": ComputedTorqueController,
+            "pd_plus": PDPlusController,
+        }[name]
+        return ctrl_cls(robot, g["kp"], g["kd"], observer=wrapped)
+    law = resolve_law(name)
+    gains = {k: v for k, v in g.items() if k != "observer_bandwidth"}
+    return law.controller(robot, observer=obs, **gains)
 
 
 @dataclass

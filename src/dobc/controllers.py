@@ -254,7 +254,7 @@ class Controller(ABC):
         x0 = self.initial_state(q0, v0, dhat0)
         built_for = self._kernel_built_for
         same = built_for[0] is self.observer and built_for[1] is self.torque_limit
-        if same and (_step.law_code(self) is not None) == self._kernel.fast:
+        if same and _step.same_kind(self, self._kernel):
             self._kernel.rearm()  # the same `step`, its coefficients re-read at the next call
         else:  # another observer, limit or kind of law: a new step
             self._set_kernel()

@@ -52,6 +52,7 @@ from ._stability import VELOCITY_POLE_LIMIT as VELOCITY_POLE_LIMIT
 from ._stability import DOBCStabilityWarning, check_gains, stability_warnings
 from .controllers import ComputedTorqueController, Controller
 from .errors import InvalidParameterError
+from .members.law import is_member_name, law_names, resolve_law
 from .sensing import Sensing, non_ideal
 
 if TYPE_CHECKING:
@@ -230,7 +231,11 @@ def default_gains(
       The paper's law, undamped, is not verified.
     """
     dt = check.positive_scalar(control_period, "control_period")
-    check.names([controller], _DEFAULT_CONTROLLERS, "controller")
+    member = None
+    if controller not in _DEFAULT_CONTROLLERS and is_member_name(controller, "law"):
+        member = resolve_law(controller)
+    else:
+        check.names([controller], (*_DEFAULT_CONTROLLERS, *law_names()), "controller")
     qs = _configurations(robot, q)
     sens = non_ideal(sensing)
     zeta = DEFAULT_DAMPING_RATIO
@@ -241,6 +246,9 @@ def default_gains(
     if sens is not None:  # §15
         td = sens.loop_delay(dt)
         bws = np.minimum(min(bw, OBSERVER_DELAY_DESIGN / td), _noise_bandwidth(robot, qs, sens, dt))
+    if member is not None:
+        w = member_frequency(dt, sens)
+        return {**_member_design(member, robot, w, zeta, dt), "observer_bandwidth": bws}
     if controller == "computed_torque":
         if sens is not None:
             w, bws = _keep_margin(min(w, DELAY_DESIGN / td), [(1.0, zeta)], bws, dt, sens)
@@ -268,6 +276,56 @@ def default_gains(
         if w2 != w:
             kp, kd = joint_space_gains(robot, w2, zeta, qs, inertia="effective")
     return {"kp": kp, "kd": kd, "observer_bandwidth": bws}
+
+
+def member_frequency(dt: float, sensing: Sensing | None = None) -> float:
+    """The ω a member law's design rule is given by `default_gains`: min(40 rad/s,
+    0.04/dt), and at most 0.1/τ_d with a sensing of loop delay τ_d (as computed torque)."""
+    w = min(DEFAULT_NATURAL_FREQUENCY, DEFAULT_SAMPLING / dt)
+    sens = non_ideal(sensing)
+    return w if sens is None else min(w, DELAY_DESIGN / sens.loop_delay(dt))
+
+
+def _member_design(law: type, robot: RobotModel, w: float, zeta: float, dt: float) -> dict:
+    """The gains of a member law by its own rule ``design(robot, omega, zeta, dt)``."""
+    design = getattr(law, "design", None)
+    if design is None:
+        raise InvalidParameterError(
+            f"the law {law.name!r} ({law.__name__}) gives no design rule, so its gains cannot"
+            " be chosen for it: give it a static design(robot, omega, zeta, dt) returning"
+            f" its gains ({', '.join(law.gains)}) by name, or pass them yourself"
+        )
+    gains = _designed(law, design(robot, w, zeta, dt))
+    return {
+        g: check.per_joint(v, robot.nv, f"{law.__name__}.design's {g}") for g, v in gains.items()
+    }
+
+
+def _designed(member: type, gains: object) -> dict:
+    """``gains`` if it is a dict of exactly ``member``'s gains, else a clear refusal."""
+    if not isinstance(gains, dict) or set(gains) != set(member.gains):
+        got = sorted(gains) if isinstance(gains, dict) else repr(gains)
+        raise InvalidParameterError(
+            f"{member.__name__}.design returned {got}, not its gains"
+            f" {', '.join(member.gains)} by name"
+        )
+    return gains
+
+
+def observer_gains(observer: type, robot: RobotModel, bandwidth: np.ndarray, dt: float) -> dict:
+    """The gains of a member observer for ``bandwidth`` [rad/s] per joint, by its rule
+    ``design(robot, bandwidth, dt)`` (or, for an observer whose only gain is its
+    bandwidth, that gain)."""
+    design = getattr(observer, "design", None)
+    if design is None:
+        if observer.gains == (observer.bandwidth,):
+            return {observer.bandwidth: np.asarray(bandwidth, dtype=float)}
+        raise InvalidParameterError(
+            f"the observer {observer.name!r} ({observer.__name__}) gives no design rule: give"
+            " it a static design(robot, bandwidth, dt) returning its gains"
+            f" ({', '.join(observer.gains)}) by name, or build it with them"
+        )
+    return dict(_designed(observer, design(robot, bandwidth, dt)))
 
 
 #: The law and observer `default_controller` recommends.

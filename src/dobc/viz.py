@@ -42,12 +42,11 @@ with warnings.catch_warnings():
     from pinocchio.visualize import MeshcatVisualizer
 
 from . import _io, limits
-from . import _validation as check
 from ._viz_animation import _configurations, _positive, _resample, _times, _tracks, _trajectory
 from ._viz_html import _camera_script, offline_viewer
 from ._viz_scene import _load, _meshcat, camera_framing, visual_model
 from ._viz_server import ViewerError, start_viewer
-from .errors import DimensionError, InvalidParameterError, UnknownNameError
+from .errors import DimensionError, InvalidParameterError
 from .gains import DEFAULT_CONTROLLER
 from .robot import RobotModel
 
@@ -296,32 +295,10 @@ class AnimatedRun:
 
 
 def _controller_spec(spec: str) -> tuple[str, str]:
-    """``NAME`` or ``NAME+OBSERVER`` as a pair of `dobc.compare.CONFIGURATIONS`.
+    """``NAME`` or ``NAME+OBSERVER`` (`dobc.compare.parse_pair`)."""
+    from .compare import parse_pair
 
-    ``NAME`` alone is that controller with its disturbance observer (the first pair of
-    CONFIGURATIONS with an observer): ``paper`` and ``damped_dob`` take ``paper``,
-    ``computed_torque`` and ``pd_plus`` take ``ndob``; ``NAME+none`` has no observer.
-    """
-    from .compare import CONFIGURATIONS
-
-    if not isinstance(spec, str):
-        raise InvalidParameterError(f"controller must be a str, got {type(spec).__name__}")
-    known = ", ".join(f"{c}+{o}" for c, o in CONFIGURATIONS)
-    names = list(dict.fromkeys(c for c, _ in CONFIGURATIONS))
-    name, sep, observer = spec.strip().partition("+")
-    if name not in names:
-        raise UnknownNameError(
-            f"unknown controller {check.quoted(spec)}; known: {', '.join(names)},"
-            f" or NAME+OBSERVER of {known}"
-        )
-    if not sep:
-        observer = next(o for c, o in CONFIGURATIONS if c == name and o != "none")
-    if (name, observer) not in CONFIGURATIONS:
-        raise UnknownNameError(
-            f"unknown controller and observer {check.quoted(spec)}; known: {known}"
-            f" (or a controller name alone: {', '.join(names)})"
-        )
-    return name, observer
+    return parse_pair(spec)
 
 
 def _output_file(path: str | os.PathLike[str]) -> Path:

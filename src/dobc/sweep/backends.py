@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import InvalidParameterError
+from ..members.law import user_registry
 from .runs import run_task, tasks
 from .study import Study
 
@@ -111,6 +112,7 @@ def _local_rows(
     """
     cut = tasks(study, ids, lockstep)
     workers = min(workers, len(cut))
+    members = user_registry()
     ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),)
@@ -124,7 +126,7 @@ def _local_rows(
                 batch = next(todo, None)
                 if batch is None:
                     break
-                pending[pool.submit(run_task, study, batch, lockstep)] = batch
+                pending[pool.submit(run_task, study, batch, lockstep, members)] = batch
             if not pending:
                 break
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -219,6 +221,7 @@ def _dask_rows(
     pending: dict[str, tuple[Any, list[int]]] = {}
     todo = iter(tasks(study, ids, lockstep))
     token = uuid.uuid4().hex[:8]
+    members = user_registry()
     try:
         [study_f] = client.scatter([study])
         queue = as_completed(loop=client.loop)
@@ -228,7 +231,9 @@ def _dask_rows(
             if batch:
                 keys = [f"dobc-sweep-{study.digest}-{token}-{b[0]}" for b in batch]
                 n = len(batch)
-                futures = client.map(run_task, [study_f] * n, batch, [lockstep] * n, key=keys)
+                futures = client.map(
+                    run_task, [study_f] * n, batch, [lockstep] * n, [members] * n, key=keys
+                )
                 pending.update((f.key, (f, b)) for f, b in zip(futures, batch, strict=True))
                 queue.update(futures)
 

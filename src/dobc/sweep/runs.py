@@ -59,6 +59,16 @@ def _gains(
         mu, psi = paper_gains_from_bandwidth(kp, js["observer_bandwidth"] * b)
         return {"mu": mu, "psi": psi}
     g = base(controller)
+    if controller not in ("damped_dob", "pd_plus", "computed_torque"):  # a member law:
+        # its own design rule at the scaled ω
+        from ..gains import DEFAULT_DAMPING_RATIO, _member_design, member_frequency
+        from ..members.law import resolve_law
+
+        sens = Sensing.preset(sensing)
+        w = member_frequency(sc.dt, sens) * omega_scale
+        law = resolve_law(controller)
+        designed = _member_design(law, sc.nominal, w, DEFAULT_DAMPING_RATIO, sc.dt)
+        return {**designed, "observer_bandwidth": g["observer_bandwidth"] * b}
     return {
         "kp": g["kp"] * s2,
         "kd": g["kd"] * omega_scale,
@@ -240,8 +250,16 @@ def tasks(study: Study, run_ids: Sequence[int], lockstep: bool = True) -> list[l
     return list(out.values())
 
 
-def run_task(study: Study, run_ids: Sequence[int], lockstep: bool = True) -> list[dict[str, Any]]:
-    """The rows of one task of `tasks`: `run_rows` (lockstep), or `run_row` for each."""
+def run_task(
+    study: Study, run_ids: Sequence[int], lockstep: bool = True, members: tuple = ()
+) -> list[dict[str, Any]]:
+    """The rows of one task of `tasks`: `run_rows` (lockstep), or `run_row` for each.
+    ``members``: the laws and observers registered in the process that submitted it
+    (`dobc.members.law.user_registry`), registered here first."""
+    if members:
+        from ..members.law import ensure_registered
+
+        ensure_registered(members)
     if lockstep:
         return run_rows(study, run_ids)
     return [run_row(study, i) for i in run_ids]

@@ -1,0 +1,210 @@
+"""The controller of a member law and observer: a `dobc.Controller` like the built-ins.
+
+Its real-loop `step` is the pair's step (`dobc.members.compile`); its continuous-time
+pieces (`Controller.torque`, `state_derivative`, for `dobc.simulate`'s continuous mode)
+call the same functions on whole vectors. The observer is wrapped as a
+`dobc.observers.Observer` (`MemberObserver`), so whatever reads a controller's observer
+— its gain, its state size, its estimate — reads a member's the same way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .._validation import per_joint
+from ..controllers import Controller
+from ..errors import InvalidParameterError
+from ..observers import Observer, _gains_text
+from .law import Law, ObserverLaw
+
+if TYPE_CHECKING:
+    from .._dynamics import NominalDynamics
+    from ..robot import RobotModel
+
+
+def _env(dyn: NominalDynamics, q, v, q_d, v_d, a_d, dt: float = np.nan) -> dict[str, Any]:
+    """The vocabulary on whole vectors at one state (products computed on demand)."""
+    E = dyn.difference(q, q_d)
+    env: dict[str, Any] = {"v": v, "v_d": v_d, "a_d": a_d, "E": E, "Ed": v_d - v}
+    if dyn.nq == dyn.nv:
+        env["q"], env["q_d"] = q, q_d
+    env["G"], env["m"], env["dt"] = dyn.G.copy(), np.diagonal(dyn.M).copy(), dt
+    M, C = dyn.M, dyn.C
+    env["Mv"], env["Cv"], env["CTv"] = M @ v, C @ v, C.T @ v
+    env["CTvd"], env["Mad"], env["Cvd"] = C.T @ v_d, M @ a_d, C @ v_d
+    return env
+
+
+def _call(member: type, fname: str, env: Mapping[str, Any]) -> Any:
+    fn, args = member.spec()[fname]  # type: ignore[attr-defined]
+    try:
+        return fn(*[env[a] for a in args])
+    except KeyError as exc:
+        raise InvalidParameterError(
+            f"{member.__name__}.{fname} reads {exc.args[0]!r}, which this arm does not give"
+            " per joint (nq ≠ nv)"
+        ) from None
+
+
+class MemberObserver(Observer):
+    """An `ObserverLaw` instance on one robot, as a `dobc.observers.Observer`:
+    ``gain`` is its bandwidth gain (ones if it names none), the state is its k states
+    per joint, state-major."""
+
+    def __init__(self, robot: RobotModel, law: ObserverLaw) -> None:
+        cls = type(law)
+        self.law = law
+        self.member = cls
+        self.values = cls.resolve_gains(robot, law.values)
+        bw = cls.bandwidth if cls.bandwidth in self.values else None
+        super().__init__(robot, self.values[bw] if bw is not None else np.ones(robot.nv))
+        self.k = cls.states
+
+    @property
+    def state_size(self) -> int:
+        return self.k * self.nv
+
+    def __repr__(self) -> str:
+        gains = ", ".join(f"{g}={_gains_text(v)}" for g, v in self.values.items())
+        return f"{self.member.__name__}(nv={self.nv}, {gains})"
+
+    def _states(self, z: np.ndarray) -> dict[str, np.ndarray]:
+        names = self.member.state_names()
+        return {name: z[s * self.nv : (s + 1) * self.nv] for s, name in enumerate(names)}
+
+    def estimate_env(self, env: dict[str, Any], z: np.ndarray) -> np.ndarray:
+        full = {**env, **self.values, **self._states(z)}
+        return np.broadcast_to(_call(self.member, "estimate", full), (self.nv,)).astype(float)
+
+    def rate_env(self, env: dict[str, Any], z: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        full = {**env, **self.values, **self._states(z), "tau": tau}
+        full["dhat"] = self.estimate_env(env, z)
+        rates = _call(self.member, "rate", full)
+        rates = (rates,) if self.k == 1 else tuple(rates)
+        return np.concatenate([np.broadcast_to(r, (self.nv,)) for r in rates]).astype(float)
+
+    # the Observer interface, on a state's nominal dynamics
+    def estimate(self, dyn: NominalDynamics, v: np.ndarray, z: np.ndarray) -> np.ndarray:
+        zero = np.zeros(self.nv)
+        q = dyn._q  # the state `dyn` was last updated at
+        return self.estimate_env(_env(dyn, q, v, q, zero, zero), z)
+
+    def derivative(self, dyn, v, v_d, a_d, E, Edot, z, tau):  # type: ignore[override]
+        q = dyn._q
+        return self.rate_env(_env(dyn, q, v, _integrate(dyn, q, E), v_d, a_d), z, tau)
+
+    def initial_state(self, dyn: NominalDynamics, v: np.ndarray, dhat0: np.ndarray) -> np.ndarray:
+        """The states whose estimate is ``dhat0``: the member's ``initial`` if it has one,
+        else the first state solved from its (affine) estimate, the others 0."""
+        q = dyn._q
+        zero = np.zeros(self.nv)
+        env = _env(dyn, q, v, q, zero, zero)
+        init = getattr(self.member, "initial", None)
+        if init is not None:
+            import inspect
+
+            args = list(inspect.signature(init).parameters)
+            full = {**env, **self.values, "dhat0": dhat0}
+            states = init(*[full[a] for a in args])
+            states = (states,) if self.k == 1 else tuple(states)
+            return np.concatenate([np.broadcast_to(s, (self.nv,)) for s in states]).astype(float)
+        z = np.zeros(self.state_size)
+        e0 = self.estimate_env(env, z)
+        z[: self.nv] = 1.0
+        slope = self.estimate_env(env, z) - e0
+        if not np.all(np.isfinite(slope)) or np.any(slope == 0.0):
+            raise InvalidParameterError(
+                f"{self.member.__name__}: cannot start its state at a wanted d̂ (its estimate"
+                " does not depend on its first state); give it an initial(dhat0, ...)"
+            )
+        z[:] = 0.0
+        z[: self.nv] = (dhat0 - e0) / slope
+        return z
+
+
+def _integrate(dyn: NominalDynamics, q: np.ndarray, E: np.ndarray) -> np.ndarray:
+    import pinocchio as pin
+
+    return pin.integrate(dyn.model, q, E)
+
+
+class MemberController(Controller):
+    """The controller of a member `Law` with gains ``gains`` and an optional
+    `ObserverLaw` instance (`Law.controller` builds it)."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        law: type[Law],
+        gains: Mapping[str, object],
+        observer: ObserverLaw | None = None,
+        *,
+        torque_limit: float | np.ndarray | None = None,
+    ) -> None:
+        from ..controllers import _check_robot
+
+        _check_robot(robot, f"{law.__name__}.controller")
+        if not (isinstance(law, type) and issubclass(law, Law)):
+            raise InvalidParameterError(f"law must be a dobc.Law subclass, got {law!r:.60}")
+        if observer is not None and not isinstance(observer, ObserverLaw):
+            raise InvalidParameterError(
+                f"{law.__name__}.controller: observer must be a dobc.ObserverLaw instance or"
+                f" None, got {observer!r:.60}"
+            )
+        law.spec()
+        self.law_class = law
+        self.name = law.name
+        self.gains = law.resolve_gains(robot, gains)
+        self.observer_law = observer
+        obs = MemberObserver(robot, observer) if observer is not None else None
+        self.observer_gains = obs.values if obs is not None else {}
+        for g, value in self.gains.items():  # the gains as attributes too (ctrl.kd)
+            if not hasattr(type(self), g):
+                setattr(self, g, value)
+        super().__init__(robot, obs, torque_limit=torque_limit)
+
+    def __repr__(self) -> str:
+        parts = [f"robot={self.robot.name!r}", f"nv={self.nv}"]
+        parts += [f"{g}={_gains_text(v)}" for g, v in self.gains.items()]
+        parts.append(
+            f"observer={self.observer!r}" if self.observer is not None else "observer=None"
+        )
+        return f"{self.law_class.__name__}.controller({', '.join(parts)})"
+
+    @property
+    def observer_kind(self) -> str:
+        return "none" if self.observer_law is None else type(self.observer_law).name
+
+    def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
+        q = dyn._q
+        return self._law_torque(dyn, q, v, _integrate(dyn, q, E), v_d, a_d, np.zeros(self.nv))
+
+    def _law_torque(self, dyn, q, v, q_d, v_d, a_d, dhat) -> np.ndarray:
+        env = {**_env(dyn, q, v, q_d, v_d, a_d), **self.gains}
+        w, x = _call(self.law_class, "vectors", env)
+        env["Mw"] = dyn.M @ np.broadcast_to(w, (self.nv,))
+        env["Cx"] = dyn.C @ np.broadcast_to(x, (self.nv,))
+        env["dhat"] = dhat
+        return np.broadcast_to(_call(self.law_class, "torque", env), (self.nv,)).astype(float)
+
+    def _torque_raw(self, q, v, q_d, v_d, a_d, x) -> np.ndarray:
+        dyn = self._dyn.update(q, v)
+        dhat = self._estimate(q, v, x)
+        return self._law_torque(dyn, q, v, q_d, v_d, a_d, dhat)
+
+    def _state_derivative(self, q, v, q_d, v_d, a_d, x, tau) -> np.ndarray:
+        if self.observer is None:
+            return np.zeros(0)
+        dyn = self._dyn.update(q, v)
+        assert isinstance(self.observer, MemberObserver)
+        return self.observer.rate_env(_env(dyn, q, v, q_d, v_d, a_d), x, tau)
+
+    def with_gains(self, **gains: object) -> MemberController:
+        """A new controller of the same law and observer with some gains replaced."""
+        merged = {**self.gains, **{k: per_joint(v, self.nv, k) for k, v in gains.items()}}
+        return MemberController(
+            self.robot, self.law_class, merged, self.observer_law, torque_limit=self.torque_limit
+        )
