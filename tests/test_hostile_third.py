@@ -242,3 +242,26 @@ def test_study_json_is_read_back_by_its_own_reader(tmp_path):
     assert json.loads((out / "study.json").read_text())["runs"] == first.total
     again = sweep.run(study, out, workers=1, resume=True)
     assert again.new == 0 and again.recorded == first.total
+
+
+# ------------------------------------------------------------------ deep trees
+@pytest.mark.parametrize("depth", [1001, 20_000])
+def test_a_chain_deeper_than_pinocchio_reads_is_refused_not_crashed(depth, tmp_path, capfd,
+                                                                    monkeypatch):  # fmt: skip
+    """Pinocchio's URDF reader recurses once a link: 20 000 links killed the process
+    with a segmentation fault. Refused from the text, even with the limits lifted."""
+    monkeypatch.setenv("DOBC_ALLOW_LARGE", "1")
+    path = tmp_path / "deep.urdf"
+    path.write_text(factory.robot("deep", *factory.chain("l", "base", [1.0] * depth)))
+    line = _refused(["compare", "--robot", str(path), "--out", str(tmp_path / "o")], capfd)
+    assert "its links form a chain 1001 or more deep, past the 1000 dobc reads" in line
+    with pytest.raises(ModelError, match=r"MAX_URDF_DEPTH"):
+        dobc.RobotModel.from_urdf_string(path.read_text())
+
+
+def test_a_chain_as_deep_as_allowed_still_loads_its_text(monkeypatch):
+    from dobc import _urdf_load
+
+    monkeypatch.setenv("DOBC_ALLOW_LARGE", "1")  # (1000 joints: past the model-size limit)
+    text = factory.robot("deep", *factory.chain("l", "base", [1.0] * 1000))
+    _urdf_load._check_urdf_text(text, "URDF text")  # (not refused; not built: 1000 joints)

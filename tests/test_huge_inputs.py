@@ -68,8 +68,17 @@ def _stiff_wrist() -> str:
     return uf.robot("stiff_wrist", *parts)
 
 
+def _star(n: int) -> str:
+    """``n`` revolute joints all on the base (a tree one link deep)."""
+    parts = []
+    for k in range(1, n + 1):
+        parts += [uf.link(f"s{k}", 1.0), uf.joint(f"s_j{k}", "base", f"s{k}", axis="0 0 1")]
+    return uf.robot(f"star{n}", *parts)
+
+
 URDFS: dict[str, Callable[[], str]] = {
     "chain3000": lambda: _chain(3000),
+    "star3000": lambda: _star(3000),
     "chain20": lambda: _chain(20),
     "stiff": _stiff_wrist,
 }
@@ -142,8 +151,8 @@ FAIL = {
 # ------------------------------------------------------------------ CLI rows
 @dataclass(frozen=True)
 class Cli:
-    """A command line; ``{chain3000}``, ``{chain20}``, ``{stiff}`` (URDFs written into
-    the test's folder) and ``{tmp}`` (that folder) are filled in."""
+    """A command line; ``{chain3000}``, ``{star3000}``, ``{chain20}``, ``{stiff}`` (URDFs
+    written into the test's folder) and ``{tmp}`` (that folder) are filled in."""
 
     id: str
     args: tuple[str, ...]
@@ -211,7 +220,7 @@ CLI_ROWS = [
     Cli("compare_payload_1e5_urdf", ("compare", "--robot", "{chain20}", *OUT, "--payload",
         "1e5"), r"must be between 0 and 2e\+04 kg .*got 1e\+05 kg", forbid=("arm_size",)),
     # opted in past the limits, more than the machine holds: one line, exit 2
-    Cli("compare_3000_joints_allowed_out_of_memory", ("compare", *BIG, *OUT),
+    Cli("compare_3000_joints_allowed_out_of_memory", ("compare", "--robot", "{star3000}", *OUT),
         r"^dobc compare: error: out of memory: an allocation failed \(asked for by"
         r" dobc\.[\w.]+\); the run is too large for this machine$",
         fail="createData", allow_large=True),

@@ -174,13 +174,14 @@ def _massless_joints(model: pin.Model) -> list[str]:
     ]
 
 
-def _check_inertias(model: pin.Model, name: str) -> None:
+def _check_inertias(model: pin.Model, name: str, data: pin.Data | None = None) -> None:
     """Refuse non-physical inertias, and a mass matrix that is not positive definite.
 
     A negative mass, a rotational inertia with a negative principal moment, a joint
     that moves no mass (a zero axis, massless links beyond it) or non-finite values all
     give a singular or indefinite M at which forward dynamics returns garbage or NaN.
-    M is checked at the neutral configuration.
+    M is checked at the neutral configuration, on ``data`` if given (a ``Data`` of
+    ``model``: making one costs as much as the check at hundreds of joints).
     """
     for i in range(1, model.njoints):
         Y = model.inertias[i]
@@ -206,7 +207,7 @@ def _check_inertias(model: pin.Model, name: str) -> None:
                 f"robot {name!r}: the rotational inertia of {_where(model, i)} is not positive"
                 f" semi-definite (principal moments {', '.join(f'{e:.3g}' for e in eig)} kg·m²)"
             )
-    data = model.createData()
+    data = model.createData() if data is None else data
     q = pin.neutral(model)
     zero = np.zeros(model.nv)
     with np.errstate(all="ignore"):

@@ -83,6 +83,61 @@ def _default_limits(text: str) -> tuple[str, tuple[str, ...]]:
     return ET.tostring(root, encoding="unicode"), tuple(str(j.get("name")) for j in missing)
 
 
+#: The deepest chain of links a URDF may have. Pinocchio's URDF reader recurses once a
+#: link: past about 3700 links it exhausts an 8 MiB stack and the process dies
+#: (a segmentation fault, no exception), so deeper trees are refused from the text, before
+#: the reader sees them; real arms are tens of links deep.
+MAX_URDF_DEPTH = 1000
+
+#: Degrees of freedom a URDF's joints add: what the text promises before Pinocchio reads it.
+_JOINT_DOF = {"revolute": 1, "continuous": 1, "prismatic": 1, "planar": 3, "floating": 6}
+
+
+def _check_urdf_text(text: str, what: str) -> None:
+    """Refuse, from the URDF's text alone, a kinematic tree deeper than `MAX_URDF_DEPTH`
+    links (`ModelError`) and one whose degrees of freedom would make a Pinocchio ``Data``
+    past `dobc.limits.MAX_MODEL_BYTES` (`TooLargeError`, as `_check_model_size`): the
+    checks that must come before Pinocchio reads it. Text that is not XML is left to the
+    reader, which says what is wrong."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except (ET.ParseError, ValueError, UnicodeError):
+        return
+    parent: dict[str, str] = {}
+    dof = 0
+    for joint in root.iter("joint"):
+        p, c = joint.find("parent"), joint.find("child")
+        if p is not None and c is not None and p.get("link") and c.get("link"):
+            parent[str(c.get("link"))] = str(p.get("link"))
+        dof += _JOINT_DOF.get(str(joint.get("type")), 0)
+    _check_model_size(_DofOnly(dof), str(root.get("name") or what))
+    depth: dict[str, int] = {}
+    for link in parent:
+        chain = []
+        while link in parent and link not in depth and len(chain) <= len(parent):
+            chain.append(link)
+            link = parent[link]
+        base = depth.get(link, 0)
+        for k, name in enumerate(reversed(chain), start=1):
+            depth[name] = base + k
+        if base + len(chain) > MAX_URDF_DEPTH:
+            raise ModelError(
+                f"could not load {what}: its links form a chain {base + len(chain)} or more"
+                f" deep, past the {MAX_URDF_DEPTH} dobc reads (dobc._urdf_load.MAX_URDF_DEPTH:"
+                " Pinocchio's URDF reader recurses once a link, and a few thousand exhaust"
+                " its stack)"
+            )
+
+
+class _DofOnly:
+    """What `_check_model_size` reads of a model, from a URDF's text."""
+
+    def __init__(self, nv: int) -> None:
+        self.nv = nv
+
+
 def _parse_urdf(source: str, *, is_path: bool) -> tuple[pin.Model, tuple[str, ...]]:
     """The model of a URDF file or text, and the joints it had no ``<limit>`` for."""
     what = f"URDF file {source}" if is_path else "URDF text"
@@ -92,6 +147,7 @@ def _parse_urdf(source: str, *, is_path: bool) -> tuple[pin.Model, tuple[str, ..
             text = Path(source).read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError):
             text = ""
+    _check_urdf_text(text, what)
     patched, unlimited = _default_limits(text)
     with _captured_stderr() as messages:
         try:

@@ -398,7 +398,7 @@ def _max_stable_step(plant: Plant) -> float:
     b = np.zeros(plant.nv) if f is None else np.asarray(f.viscous, dtype=float)
     if not np.any(b > 0):
         return float("inf")
-    M = _crba(plant.model, plant.model.createData(), plant.robot.reference_configuration)
+    M = _crba(plant.model, plant.data, plant.robot.reference_configuration)  # (its own Data)
     # λ(M⁻¹B) = λ(L⁻¹ B L⁻ᵀ), M = L Lᵀ: symmetric, real and >= 0
     L = np.linalg.cholesky(0.5 * (M + M.T))
     Linv = np.linalg.inv(L)

@@ -118,9 +118,10 @@ class RobotModel:
             )
         _check_model_size(model, name or model.name)  # before any Data is made
         _check_controllable(model, name or model.name)
-        _check_inertias(model, name or model.name)
+        data = model.createData()  # (one Data, for the check and then the robot's own)
+        _check_inertias(model, name or model.name, data)
         self.model: pin.Model = model
-        self.data: pin.Data = model.createData()
+        self.data: pin.Data = data
         self.name: str = name or model.name
         self.urdf_path: Path | None = Path(urdf_path) if urdf_path is not None else None
         self.package_dirs: tuple[str, ...] = tuple(package_dirs)
