@@ -19,10 +19,16 @@ take runs through `simulate`, one run after another, in the same call: a plant t
 not a `dobc.Plant` (MuJoCo), continuous joints (nq ≠ nv), a plant's ``sensor_noise``, a
 friction model of your own, a controller with a law of its own or without the compiled
 step (numba not installed, ``DOBC_BACKEND=numpy``).
+
+The preparation is linear in the runs: each distinct run (controller, reference and
+initial state) is checked and its `Simulator` built once, a repeat of it (``[ctrl] *
+N``) a copy with its own record and sensing state; a batch's size is refused from the
+arguments before any of that.
 """
 
 from __future__ import annotations
 
+import copy
 import warnings
 from collections.abc import Callable, Sequence
 
@@ -30,8 +36,10 @@ import numpy as np
 import pinocchio as pin
 
 from . import _jit, _lanes, limits
+from . import _validation as check
 from . import equations as eq
 from ._crba import _crba_in_data
+from ._integrate import ExternalStepper
 from ._run import _diverged, _prepare
 from ._sensing_lanes import SensingLanes
 from .controllers import Controller
@@ -42,7 +50,15 @@ from .robot import RobotModel
 from .sensing import Sensing, non_ideal
 from .simulate import ReferenceLike, Simulator, _sampling, _warn_stability, simulate
 
-__all__ = ["simulate_many"]
+__all__ = ["LANES_PER_BATCH", "simulate_many"]
+
+#: Lanes stepped together at most: more runs through one sensing are stepped as
+#: consecutive batches of this many (the same Results: lanes do not interact). A lane's
+#: working memory — its nominal model's Pinocchio ``Data``, 40–100 kB, and its sensing's
+#: delay lines — is then held for one batch at a time, and the first periods start after
+#: one batch's setup; more lanes a call step no faster (≈ 26–30 µs a lane-period on the
+#: two-link arm from 256 lanes to 8192).
+LANES_PER_BATCH = 1024
 
 
 def simulate_many(
@@ -83,6 +99,12 @@ def simulate_many(
     Each run stops on its own: a run that diverges returns what it recorded, its
     ``reason`` and ``diverged=True``, as `simulate` would. Each controller's
     `dobc.gains.stability_warnings` at ``dt`` are emitted once per distinct message.
+
+    The call is sized from its arguments before any run is prepared: one run past
+    `dobc.limits` is refused as `simulate` refuses it, and all N runs' records together
+    (every `Result` is held at once, in lockstep or not) past
+    `dobc.limits.MAX_RECORDED_BYTES` by `dobc.limits.check_batch`. The runs through one
+    sensing are stepped `LANES_PER_BATCH` lanes at a time.
     """
     if isinstance(controllers, Controller | str) or not isinstance(controllers, Sequence):
         raise InvalidParameterError(
@@ -97,19 +119,25 @@ def simulate_many(
             raise InvalidParameterError(
                 f"controllers[{i}] must be a dobc Controller, got {type(c).__name__}"
             )
-    refs = _per_run(reference, N, "reference", lambda r: callable(r))
-    sensings = _per_run(sensing, N, "sensing", lambda s: s is None or isinstance(s, Sensing | str))
-    sensings = [non_ideal(s) for s in sensings]
     if isinstance(plant, RobotModel):
         plant = Plant(plant)
+    duration, dt = _check_size(plant, N, duration, dt, substeps)
+    refs = _per_run(reference, N, "reference", lambda r: callable(r))
+    sensings = _per_run(sensing, N, "sensing", lambda s: s is None or isinstance(s, Sensing | str))
+    sensings = _sensings(sensings)
     starts = [_rows(x, N, name) for x, name in ((q0, "q0"), (v0, "v0"), (dhat0, "dhat0"))]
-    # the checks of `simulate` for each run (sizes, references, initial states), once
-    preps = [
-        _prepare(plant, c, refs[i], duration, starts[0][i], starts[1][i], velocity_bound, "sampled")
-        for i, c in enumerate(ctrls)
+    # the checks of `simulate` for each run (sizes, references, initial states), once for
+    # each distinct run (``keys``: its controller, reference and initial state)
+    keys = [
+        (id(c), id(r), _key(q), _key(v), _key(d))
+        for c, r, q, v, d in zip(ctrls, refs, *starts, strict=True)
     ]
-    duration = preps[0][1]
-    dt, _ = _sampling(dt, substeps, duration)
+    checked: dict[tuple, tuple] = {}
+    preps = []
+    for c, r, q, v, key in zip(ctrls, refs, starts[0], starts[1], keys, strict=True):
+        if key[:4] not in checked:
+            checked[key[:4]] = _prepare(plant, c, r, duration, q, v, velocity_bound, "sampled")
+        preps.append(checked[key[:4]])
     lockstep = isinstance(plant, Plant) and _lanes.supported(plant) and _lanes.batch_supported()
     lanes = [
         i
@@ -117,34 +145,90 @@ def simulate_many(
         if lockstep and plant.sensor_noise is None and c._kernel.lane is not None
     ]  # fmt: skip
     results: list[Result | None] = [None] * N
-    alone = [i for i in range(N) if i not in set(lanes)]
-    groups: dict[Sensing | None, list[int]] = {}  # one batch a sensing (its lanes share it)
+    in_lanes = set(lanes)
+    alone = [i for i in range(N) if i not in in_lanes]
+    # one batch a sensing (its lanes share it; equal sensings are one object: `_sensings`)
+    groups: dict[int, tuple[Sensing | None, list[int]]] = {}
     for i in lanes:
-        groups.setdefault(sensings[i], []).append(i)
+        groups.setdefault(id(sensings[i]), (sensings[i], []))[1].append(i)
     kw = {"dt": dt, "substeps": substeps, "velocity_bound": velocity_bound}
     for i in alone:
         results[i] = simulate(
             plant, ctrls[i], refs[i], duration, mode="sampled", q0=preps[i][3], v0=preps[i][4],
             dhat0=starts[2][i], sensing=sensings[i], **kw,
         )  # fmt: skip
-    for sens, group in groups.items():
+    sampled: dict[int, tuple] = {}  # each distinct reference sampled once for its lanes
+    for sens, group in groups.values():
+        seen: set[tuple[type, str]] = set()  # (the group's warnings, each once)
         with warnings.catch_warnings(record=True) as caught:  # (as `simulate`, once each)
             warnings.simplefilter("always")
+            judged: set[tuple] = set()  # (the same controller at the same q0: the same words)
             for i in group:
-                _warn_stability(ctrls[i], dt, preps[i][3], sens)
-            batch = _Lockstep(
-                plant, [ctrls[i] for i in group], [refs[i] for i in group],
-                [preps[i] for i in group], [starts[2][i] for i in group], dt, substeps, sens,
-            )  # fmt: skip
-        _warn_once(caught)
-        for i, r in zip(group, batch.run(), strict=True):
-            results[i] = r
+                if (keys[i][0], preps[i][3].tobytes()) not in judged:
+                    judged.add((keys[i][0], preps[i][3].tobytes()))
+                    _warn_stability(ctrls[i], dt, preps[i][3], sens)
+        _warn_once(caught, seen)
+        last = {id(refs[i]): k for k, i in enumerate(group)}  # (a reference's last lane)
+        for start in range(0, len(group), LANES_PER_BATCH):
+            part = group[start : start + LANES_PER_BATCH]
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                batch = _Lockstep(
+                    plant, [ctrls[i] for i in part], [refs[i] for i in part],
+                    [preps[i] for i in part], [starts[2][i] for i in part], dt, substeps, sens,
+                    [keys[i] for i in part], sampled,
+                )  # fmt: skip
+            _warn_once(caught, seen)
+            for i, r in zip(part, batch.run(), strict=True):
+                results[i] = r
+            del batch  # (its lanes' working memory, before the next one's)
+            for key in [k for k in sampled if last.get(k, -1) < start + LANES_PER_BATCH]:
+                del sampled[key]  # (the references no later lane of the group runs)
     return results  # type: ignore[return-value]
 
 
-def _warn_once(caught: list) -> None:
-    """Each distinct warning of ``caught`` once, attributed to `simulate_many`'s caller."""
-    seen: set[tuple[type, str]] = set()
+def _check_size(
+    plant: object, runs: int, duration: object, dt: object, substeps: object
+) -> tuple[float, float]:
+    """(duration, dt) checked, and the batch refused past `dobc.limits` from the arguments
+    alone, before any run is prepared: one run as `simulate` refuses it
+    (`limits.check_run`), then the records of all ``runs`` together
+    (`limits.check_batch`: every `Result` is held at once, whether its run is a lane or
+    runs alone)."""
+    duration = check.positive_scalar(duration, "duration")
+    own = plant if isinstance(plant, Plant) and substeps is None else None  # (its default)
+    dt, steps = _sampling(dt, substeps, duration, own)
+    nv = plant.nv if isinstance(plant, Plant) else ExternalStepper.wrap(plant).nv
+    limits.check_run(duration, dt, substeps=steps, nv=nv)
+    limits.check_batch(runs, round(duration / dt) + 1, nv)
+    return duration, dt
+
+
+def _sensings(values: list) -> list[Sensing | None]:
+    """Each run's sensing as `non_ideal` has it, worked out once for each distinct object;
+    equal sensings become one object (a batch's lanes share one)."""
+    by_id: dict[int, Sensing | None] = {}
+    by_value: dict[Sensing, Sensing] = {}
+    out = []
+    for s in values:
+        if id(s) not in by_id:
+            x = non_ideal(s)
+            by_id[id(s)] = x if x is None else by_value.setdefault(x, x)
+        out.append(by_id[id(s)])
+    return out
+
+
+def _key(x: object) -> object:
+    """An initial-state argument of one run as a dictionary key: an array by its value,
+    anything else by its identity (the object outlives the call's use of the key)."""
+    if isinstance(x, np.ndarray):
+        return (x.dtype.str, x.shape, x.tobytes())
+    return None if x is None else ("id", id(x))
+
+
+def _warn_once(caught: list, seen: set[tuple[type, str]]) -> None:
+    """Each distinct warning of ``caught`` not in ``seen`` (which it adds to) once,
+    attributed to `simulate_many`'s caller."""
     for w in caught:
         key = (w.category, str(w.message))
         if key not in seen:
@@ -186,19 +270,41 @@ def _rows(x: object, N: int, name: str) -> list:
     return [x] * N
 
 
+def _twin(sim: Simulator) -> Simulator:
+    """Another run of what ``sim`` (a lane's, not yet stepped) was built for: its own end,
+    record (`Simulator._stop`, the batch's rows) and info, and its own sensing loop — the
+    state ``sim``'s reset left (the same q0, v0: the batch only reads it, `SensingLanes`),
+    with its own noise generator restarted from the sensing's seed, as a reset does."""
+    twin = copy.copy(sim)
+    twin.info = {k: list(v) if isinstance(v, list) else v for k, v in sim.info.items()}
+    loop = sim._sensing_loop
+    if loop is not None:
+        twin._sensing_loop = loop = copy.copy(loop)
+        loop._rng = np.random.default_rng(loop.sensing.seed)
+    return twin
+
+
 class _Lockstep:
     """The batch: lane j is run j of ``ctrls``, at period k with the others."""
 
-    def __init__(self, plant, ctrls, refs, preps, dhat0s, dt, substeps, sensing) -> None:
+    def __init__(
+        self, plant, ctrls, refs, preps, dhat0s, dt, substeps, sensing, keys, sampled
+    ) -> None:
         self.plant, self.ctrls, self.dt = plant, ctrls, dt
-        N, nv = len(ctrls), plant.nv
-        limits.check_batch(N, round(preps[0][1] / dt) + 1, nv)  # (all its records at once)
+        N, nv = len(ctrls), plant.nv  # (its size checked by `simulate_many`, for all runs)
         # the Simulator of each run: its checks, default substeps, sampled reference,
-        # info and reset controller, exactly as `simulate` builds it (its plant unused)
+        # info and reset controller, exactly as `simulate` builds it (its plant unused);
+        # a run like one before it (``keys``: the same controller, reference and initial
+        # state) has that one's twin
         self.sims, tables = [], []
-        self._saved = [c.state for c in ctrls]
-        sampled: dict[int, tuple] = {}  # each distinct reference sampled once
-        for c, r, p, d0 in zip(ctrls, refs, preps, dhat0s, strict=True):
+        self._saved = list({id(c): (c, c.state) for c in ctrls}.values())
+        built: dict[tuple, tuple] = {}
+        for c, r, p, d0, key in zip(ctrls, refs, preps, dhat0s, keys, strict=True):
+            if key in built:
+                sim, table = built[key]
+                self.sims.append(_twin(sim))
+                tables.append(table)
+                continue
             sim = Simulator(
                 plant, c, r, p[1], dt=dt, substeps=substeps, q0=p[3], v0=p[4], dhat0=d0,
                 velocity_bound=p[5], sensing=sensing, _stacklevel=5, _sampled=sampled.get(id(r)),
@@ -208,14 +314,20 @@ class _Lockstep:
             self.sims.append(sim)
             # the controller's table as its own step would start (a copy: the same
             # controller may run more than one lane)
-            tables.append(tuple(x.copy() for x in c._kernel.lane(dt)))
+            table = tuple(x.copy() for x in c._kernel.lane(dt))
+            built[key] = (sim, table)
+            tables.append(table)
         sim0 = self.sims[0]
         self.n_steps, self.substeps = sim0._n_steps, sim0.substeps
         K = self.n_steps + 1
-        # the references, each distinct one once
+        # the references, each distinct one once (``first``: the first run of each)
         index: dict[int, int] = {}
-        self.ref = np.array([index.setdefault(id(r), len(index)) for r in refs], np.int64)
-        uniq = [self.sims[int(np.flatnonzero(self.ref == u)[0])] for u in range(len(index))]
+        first: list[int] = []
+        for j, r in enumerate(refs):
+            if index.setdefault(id(r), len(first)) == len(first):
+                first.append(j)
+        self.ref = np.array([index[id(r)] for r in refs], np.int64)
+        uniq = [self.sims[j] for j in first]
         self.QD = np.ascontiguousarray(np.stack([s._qd for s in uniq]))
         self.VD = np.ascontiguousarray(np.stack([s._vd for s in uniq]))
         self.AD = np.ascontiguousarray(np.stack([s._ad for s in uniq]))
@@ -228,10 +340,14 @@ class _Lockstep:
         # the sensing (None: ideal) from each run's loop as `simulate` reset it
         self.sens = None if sensing is None else SensingLanes([s._sensing_loop for s in self.sims])
         # each lane's own Data (kept alive with the batch: the kernels read its memory)
-        self.datas = [(c.robot.model, c.robot.model.createData()) for c in ctrls]
+        models = {id(c): c.robot.model for c in ctrls}
+        self.datas = [(models[id(c)], pin.Data(models[id(c)])) for c in ctrls]
         self.views = [(d.M, d.C, d.g) for _, d in self.datas]
         for M, C, G in self.views:  # the layout `dobc.equations.lane_matrix` reads
             assert M.flags.f_contiguous and C.flags.f_contiguous and G.flags.contiguous
+        self._mcg = np.array(
+            [[x.ctypes.data for x in views] for views in self.views], dtype=np.intp
+        ).reshape(-1, 3)  # (each run's; `_models` takes those of the lanes left)
         self.status = np.zeros(N, np.int64)
         self.flag = np.zeros(N, np.int64)  # the lanes the divergence test looks at
         self.lane_ref = self.ref.copy()
@@ -258,9 +374,7 @@ class _Lockstep:
         for j, i in enumerate(self.ids):
             model, data = self.datas[i]
             self.items.append((self.X[j, 0], self.X[j, 1], model, data))
-        self.MCG = np.array(
-            [[x.ctypes.data for x in self.views[i]] for i in self.ids], dtype=np.intp
-        ).reshape(-1, 3)
+        self.MCG = self._mcg[self.ids]
         self.MCG.flags.writeable = False
 
     # ------------------------------------------------------------------
@@ -269,7 +383,7 @@ class _Lockstep:
             self._loop()
             return [self._result(i) for i in range(len(self.ctrls))]
         finally:  # the runs drove the controllers' own steps only on fallback: restore
-            for c, x in zip(self.ctrls, self._saved, strict=True):
+            for c, x in self._saved:
                 c.state = x
 
     def _finish(self, lanes: list[int], rows: int, reasons: list[str]) -> None:
@@ -279,7 +393,8 @@ class _Lockstep:
             self.sens.settle(lanes)
         for j, why in zip(lanes, reasons, strict=True):
             self.sims[int(self.ids[j])]._stop(rows, why)
-        keep = np.array([j for j in range(len(self.ids)) if j not in set(lanes)], dtype=int)
+        gone = set(lanes)
+        keep = np.array([j for j in range(len(self.ids)) if j not in gone], dtype=int)
         for name in ("status", "flag", "sat", "ids", "lane_ref", "Ts", "Ps", "Fs", "Ldt"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
         self.lanes.keep(keep)
