@@ -30,7 +30,10 @@ NUMBA = _jit.enabled()
 
 
 @pytest.fixture(autouse=True)
-def _quiet():
+def _quiet(monkeypatch):
+    """No stability warnings; what a test registers is gone after it."""
+    monkeypatch.setattr(members_law, "_LAWS", dict(members_law._LAWS))
+    monkeypatch.setattr(members_law, "_OBSERVERS", dict(members_law._OBSERVERS))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", dobc.DOBCStabilityWarning)
         yield
@@ -227,7 +230,7 @@ def test_stability_warnings_linearise_a_members_own_loop(arm):
 
     wrong = um.PDPlusLike.controller(arm, kp=400.0, kd=40.0, observer=Wrong(L=80.0))
     out = dobc.gains.stability_warnings(wrong, 1e-3)
-    assert len(out) == 1 and "linearised at rest on the nominal model, is unstable" in out[0]
+    assert len(out) == 1 and "is unstable: a mode grows like e^(σt), σ = 60" in out[0]
     assert "user_pd_plus" in out[0]
     assert "needs control_period" in dobc.gains.stability_warnings(wrong)[0]
     sensed = dobc.gains.stability_warnings(_smc(arm), 1e-3, sensing="torque_arm_7dof")
@@ -314,3 +317,36 @@ def test_the_extending_guide_runs(arm, true_arm):
     assert mine.name == "my_slotine_li" and mine.observer_kind == "momentum"
     assert set(namespace["gains"]) == {"lam", "kd", "observer_bandwidth"}
     assert _sim(true_arm, namespace["ctrl"]).verdict == "tracked"
+
+
+# ------------------------------------------------------------------ in lockstep
+@pytest.mark.skipif(not NUMBA, reason="the lockstep needs numba")
+@pytest.mark.parametrize("limited", [False, True])
+def test_a_members_runs_go_in_lockstep_and_give_the_results_of_simulate(
+    arm, true_arm, limited, monkeypatch
+):
+    """simulate_many steps a member pair's runs together (simulate is never called)
+    and each run is its simulate Result exactly — with the plant's torque limit, where
+    the observer's rate is evaluated again at the applied τ, and through a sensing."""
+    from dobc import batch
+
+    if not dobc.batch._lanes.batch_supported():
+        pytest.skip("the lockstep needs Pinocchio's abaInParallel")
+    plant = dobc.Plant(true_arm, torque_limit=np.array([40.0, 15.0]) if limited else None)
+    ref = tl.paper_reference()
+    rng = np.random.default_rng(7)
+    q0s = rng.uniform(-0.05, 0.05, (6, 2))
+    ctrls = [_smc(arm, um.TwoState(L0=100.0, L1=2500.0)) for _ in range(3)]
+    ctrls += [um.PDPlusLike.controller(arm, kp=400.0, kd=40.0, observer=um.Momentum(L=80.0))]
+    ctrls += [_smc(arm), ctrls[0]]  # no observer; the same controller twice
+    sens = [None, None, "torque_arm_7dof", None, None, None]
+    alone = [
+        dobc.simulate(plant, c, ref, 0.5, dt=1e-3, mode="sampled", q0=q, sensing=s)
+        for c, q, s in zip(ctrls, q0s, sens, strict=True)
+    ]
+    monkeypatch.setattr(batch, "simulate", lambda *a, **k: pytest.fail("a run went alone"))
+    many = dobc.simulate_many(plant, ctrls, ref, 0.5, dt=1e-3, q0=q0s, sensing=sens)
+    for a, b in zip(alone, many, strict=True):
+        for f in ("t", "q", "v", "tau", "d", "dhat", "E"):
+            assert np.array_equal(getattr(a, f), getattr(b, f)), f
+        assert (a.verdict, a.reason) == (b.verdict, b.reason)

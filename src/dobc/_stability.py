@@ -317,12 +317,19 @@ def _linearised_warnings(
 
     sigma = loop_growth(controller, dt, q)
     out = []
-    if not sigma < 0:
+    where = (
+        f"{who}: its sampled loop at dt = {dt:g} s, linearised at rest on the nominal model"
+        " (the controller's own step and an RK4 of the model, differentiated numerically),"
+    )
+    if not sigma <= 0:
         out.append(
-            f"{who}: its sampled loop at dt = {dt:g} s, linearised at rest on the nominal"
-            f" model, is unstable: a mode grows like e^(σt), σ = {sigma:.3g}/s (the"
-            " controller's own step and an RK4 of the model, differentiated numerically);"
-            " lower its gains or its observer's, or check the signs of its equations"
+            f"{where} is unstable: a mode grows like e^(σt), σ = {sigma:.3g}/s; lower its"
+            " gains or its observer's, or check the signs of its equations"
+        )
+    elif sigma > -1e-9 / dt:
+        out.append(
+            f"{where} has a mode that does not decay (σ = 0: nothing in the law restores"
+            " it); check that every joint has a stiffness and a damping term"
         )
     if sens is not None:
         out.append(

@@ -85,7 +85,7 @@ class Step:
     """A built step (see the module's docstring); ``backend`` is ``"numba"``,
     ``"numpy"`` or ``"python"`` (the generic step)."""
 
-    __slots__ = ("applied", "backend", "lane", "output", "rearm", "step", "z")
+    __slots__ = ("applied", "backend", "lane", "output", "program", "rearm", "step", "z")
 
     step: Callable[..., np.ndarray | None]
     applied: Callable[[np.ndarray], None]
@@ -98,6 +98,10 @@ class Step:
     #: (`dobc.simulate_many`) to run the same `dobc.equations.step_kernel`; None for
     #: the numpy and generic steps.
     lane: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None
+    #: ``program()`` → the lockstep kernels that run ``lane``'s table
+    #: (`dobc.members.lanes.Program`, compiled at the first call; None if they cannot
+    #: be: the runs then go one at a time); None where ``lane`` is.
+    program: Callable[[], object] | None
 
     @property
     def fast(self) -> bool:
@@ -417,6 +421,12 @@ def fast_step(ctrl: Controller, law: int, obs: int) -> Step:
     s.applied, s.rearm, s.output = applied, rearm, out
     s.backend = "numba" if jit is not None else "numpy"
     s.lane = lane if products is not None else None
+    if products is not None:
+        from .members.lanes import builtin_program
+
+        s.program = builtin_program
+    else:
+        s.program = None
     s.z = t.z if has_obs else np.zeros(0)
     return s
 
@@ -472,7 +482,7 @@ def generic_step(ctrl: Controller) -> Step:
     s = Step()
     s.step, s.applied, s.rearm, s.output = step, applied, (lambda: None), out
     s.backend = "python"
-    s.lane = None
+    s.lane = s.program = None
     s.z = z
     return s
 

@@ -31,11 +31,12 @@ from __future__ import annotations
 import copy
 import warnings
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from . import _jit, _lanes, limits
+from . import _lanes, limits
 from . import _validation as check
 from . import equations as eq
 from ._crba import _crba_in_data
@@ -139,18 +140,25 @@ def simulate_many(
             checked[key[:4]] = _prepare(plant, c, r, duration, q, v, velocity_bound, "sampled")
         preps.append(checked[key[:4]])
     lockstep = isinstance(plant, Plant) and _lanes.supported(plant) and _lanes.batch_supported()
-    lanes = [
-        i
-        for i, c in enumerate(ctrls)
-        if lockstep and plant.sensor_noise is None and c._kernel.lane is not None
-    ]  # fmt: skip
+    # each run's lockstep kernels (`dobc.members.lanes`: one program a law and observer
+    # pair's table; None: the run goes alone)
+    programs: dict[int, Any] = {}
+    if lockstep and plant.sensor_noise is None:
+        for i, c in enumerate(ctrls):
+            step = c._kernel
+            if step.lane is not None and step.program is not None:
+                prog = step.program()
+                if prog is not None:
+                    programs[i] = prog
+    lanes = list(programs)
     results: list[Result | None] = [None] * N
-    in_lanes = set(lanes)
-    alone = [i for i in range(N) if i not in in_lanes]
-    # one batch a sensing (its lanes share it; equal sensings are one object: `_sensings`)
-    groups: dict[int, tuple[Sensing | None, list[int]]] = {}
+    alone = [i for i in range(N) if i not in programs]
+    # one batch a sensing and program (its lanes share both; equal sensings are one
+    # object: `_sensings`)
+    groups: dict[tuple[int, int], tuple[Sensing | None, Any, list[int]]] = {}
     for i in lanes:
-        groups.setdefault(id(sensings[i]), (sensings[i], []))[1].append(i)
+        key = (id(sensings[i]), id(programs[i]))
+        groups.setdefault(key, (sensings[i], programs[i], []))[2].append(i)
     kw = {"dt": dt, "substeps": substeps, "velocity_bound": velocity_bound}
     for i in alone:
         results[i] = simulate(
@@ -158,7 +166,7 @@ def simulate_many(
             dhat0=starts[2][i], sensing=sensings[i], **kw,
         )  # fmt: skip
     sampled: dict[int, tuple] = {}  # each distinct reference sampled once for its lanes
-    for sens, group in groups.values():
+    for sens, prog, group in groups.values():
         seen: set[tuple[type, str]] = set()  # (the group's warnings, each once)
         with warnings.catch_warnings(record=True) as caught:  # (as `simulate`, once each)
             warnings.simplefilter("always")
@@ -176,7 +184,7 @@ def simulate_many(
                 batch = _Lockstep(
                     plant, [ctrls[i] for i in part], [refs[i] for i in part],
                     [preps[i] for i in part], [starts[2][i] for i in part], dt, substeps, sens,
-                    [keys[i] for i in part], sampled,
+                    [keys[i] for i in part], sampled, prog,
                 )  # fmt: skip
             _warn_once(caught, seen)
             for i, r in zip(part, batch.run(), strict=True):
@@ -288,7 +296,7 @@ class _Lockstep:
     """The batch: lane j is run j of ``ctrls``, at period k with the others."""
 
     def __init__(
-        self, plant, ctrls, refs, preps, dhat0s, dt, substeps, sensing, keys, sampled
+        self, plant, ctrls, refs, preps, dhat0s, dt, substeps, sensing, keys, sampled, program
     ) -> None:
         self.plant, self.ctrls, self.dt = plant, ctrls, dt
         N, nv = len(ctrls), plant.nv  # (its size checked by `simulate_many`, for all runs)
@@ -359,9 +367,7 @@ class _Lockstep:
         limited = any(s._sat is not None for s in self.sims)
         self.SAT = np.zeros((N, K, nv), dtype=bool) if limited else None
         self.limit = plant.torque_limit
-        k = _jit.lanes()
-        assert k is not None
-        self.kern = k
+        self.program = program  # the lanes' kernels (`dobc.members.lanes.Program`)
         self._models()
 
     def _models(self) -> None:
@@ -403,7 +409,7 @@ class _Lockstep:
         self._models()
 
     def _loop(self) -> None:
-        L, kern, dt = self.lanes, self.kern, self.dt
+        L, prog, dt = self.lanes, self.program, self.dt
         crba, coriolis = _crba_in_data(), pin.computeCoriolisMatrix
         gravity = pin.computeGeneralizedGravity
         plant = self.plant
@@ -413,7 +419,7 @@ class _Lockstep:
         v_safe = float(np.min(bound)) ** 2
         v_check = v_safe * (1 - 1e-9)  # (the exact test of a run alone on those past it)
         names = plant.robot.joint_names
-        lockstep, actuate, record = kern["lockstep"], kern["actuate"], kern["record"]
+        lockstep, actuate, record = prog.lockstep, prog.actuate, prog.record
         SAT = self.SAT if self.SAT is not None else np.zeros((0, 1, plant.nv), dtype=bool)
         next_bad = int(self.first_bad.min())
         for k in range(self.n_steps + 1):
@@ -436,7 +442,8 @@ class _Lockstep:
             # the plant's limit here without a sensing (the observer told, as alone);
             # with one, after it (a real drive's clipping is not reported)
             clip_now = has_limit and sens is None
-            actuate(Ts, self.Fs, self.Ldt, limit, clip_now, status, L.tau, self.sat)
+            actuate(Ts, self.Ps, self.Fs, self.Ldt, self.MCG, limit, clip_now, status, L.tau,
+                    self.sat)  # fmt: skip
             finite = {}
             for j in flag[:flagged].tolist():  # not finite: as the run alone, its controller
                 if status[j] != eq.OK:
@@ -454,7 +461,7 @@ class _Lockstep:
                 v = L.S[j, 1]
                 if finite.get(j, True) and v.dot(v) <= v_safe:  # (the run alone's test)
                     continue
-                x = Ts[j, eq._Z] if self.has_obs[self.ids[j]] else np.zeros(0)
+                x = prog.state(Ts, j) if self.has_obs[self.ids[j]] else np.zeros(0)
                 reason = _diverged(L.S[j, 0], v, x, bound, names)
                 if not reason and not (np.all(np.isfinite(L.tau[j])) and np.all(np.isfinite(a[j]))):
                     reason = "non-finite torque"

@@ -85,6 +85,8 @@ CONTROLLERS: tuple[tuple[str, str], ...] = (
 
 #: The controller inside the simulation of (c).
 SIM_CONTROLLER = ("damped_dob", "paper")
+#: The member pair the bench times beside the built-ins (`RobotBench.member_step_us`).
+MEMBER = ("slotine_li", "ndob")
 
 CONTROL_PERIOD = 1e-3  # [s]
 
@@ -113,6 +115,9 @@ class RobotBench:
     latency_us: dict[str, dict[str, float]] = field(default_factory=dict)
     #: `NumpyPDPlus`'s step: a law as a plain-numpy subclass (the generic step)
     subclass_step_us: float = float("nan")
+    #: `MEMBER`'s step: a law and observer written as `dobc.Law`/`dobc.ObserverLaw`
+    #: members (Slotine–Li + NDOB: PD+ + NDOB's products, one more term)
+    member_step_us: float = float("nan")
     #: the same figures in CPU time of the thread [µs]: "floor_step_us",
     #: "controller_step_us", "numpy_controller_step_us", "subclass_step_us",
     #: "sim_step_us", "sim_floor_us"
@@ -142,6 +147,7 @@ class RobotBench:
         out = {k: v / a for k, v in c["controller_step_us"].items()}
         out.update({f"{k} (numpy)": v / a for k, v in c["numpy_controller_step_us"].items()})
         out["subclass"] = c["subclass_step_us"] / a
+        out["member"] = c.get("member_step_us", float("nan")) / a
         out["sim"] = c["sim_step_us"] / c["sim_floor_us"]
         return out
 
@@ -315,6 +321,10 @@ def bench_robot(
     sub = NumpyPDPlus.like(controllers["pd_plus"])
     sub.reset(q, v)
     batches[NumpyPDPlus.name] = _timer(sub.step, calls, args)
+    # a law and observer as members (`dobc.Law`): their generated step
+    member = make_controller(*MEMBER, nominal, dt)
+    member.reset(q, v)
+    batches["member"] = _timer(member.step, calls, args)
     batches["reference"] = _timer(reference, calls, (t0,))
 
     n_sim = (repeats + 1) * sim_calls + 1
@@ -377,6 +387,7 @@ def bench_robot(
             name: med[f"{name} (numpy)"] for name, _ in CONTROLLERS if backend == "numba"
         },
         subclass_step_us=med[NumpyPDPlus.name],
+        member_step_us=med["member"],
         cpu_us={
             "floor_step_us": cpu["floor"],
             "controller_step_us": {name: cpu[name] for name, _ in CONTROLLERS},
@@ -384,6 +395,7 @@ def bench_robot(
                 name: cpu[f"{name} (numpy)"] for name, _ in CONTROLLERS if backend == "numba"
             },
             "subclass_step_us": cpu[NumpyPDPlus.name],
+            "member_step_us": cpu["member"],
             "sim_step_us": cpu["sim"],
             "sim_floor_us": cpu["floor"] + aba_calls * cpu["aba"],
         },
@@ -496,14 +508,15 @@ def markdown(results: Sequence[RobotBench]) -> str:
             "| robot | nv | floor (a) | "
             + " | ".join(f"{n} (b/a)" for n in names)
             + (" | " + " | ".join(f"{n} numpy (b/a)" for n in names) if numpy_cols else "")
-            + " | numpy subclass (b/a) | sim step (c/d) |"
+            + " | numpy subclass (b/a) | member (b/a) | sim step (c/d) |"
         )
         lines += [
             "",
             "The same ratios in CPU time of the thread (time.thread_time_ns around the same"
             " batches): what the code costs, whatever else the machine runs. The numpy"
             " subclass is `dobc.bench.NumpyPDPlus`, PD+ + NDOB as a plain-numpy `law`"
-            " (the generic step):",
+            " (the generic step); member is slotine_li+ndob, a `dobc.Law` and"
+            " `dobc.ObserverLaw` pair (its generated step: PD+ + NDOB's four products):",
             "",
             head,
             "|" + "---|" * (head.count("|") - 1),
@@ -516,7 +529,8 @@ def markdown(results: Sequence[RobotBench]) -> str:
             lines.append(
                 f"| {r.robot} | {r.nv} | {c['floor_step_us']:.2f} | "
                 + " | ".join(cells)
-                + f" | {ratio['subclass']:.2f}× | {c['sim_step_us']:.1f} /"
+                + f" | {ratio['subclass']:.2f}× | {ratio['member']:.2f}× |"
+                f" {c['sim_step_us']:.1f} /"
                 f" {c['sim_floor_us']:.1f} = {ratio['sim']:.2f}× |"
             )
     steady = [r for r in sorted(results, key=lambda r: r.nv) if r.latency_us]

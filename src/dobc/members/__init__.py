@@ -7,6 +7,7 @@ and `dobc.members.ndob` are worked members.
 
 from __future__ import annotations
 
+from . import ndob, slotine_li  # noqa: F401  (the built-in members, registered on import)
 from .controller import MemberController, MemberObserver
 from .law import (
     PRODUCTS,

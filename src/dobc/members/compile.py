@@ -439,10 +439,21 @@ def member_step(ctrl: MemberController) -> Step:
         T[r["Ma"]] = M @ a
         T[r["Cv"]] = C @ v
 
+    unused = np.zeros(n)
+
+    def lane(dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if dt != cell[0]:
+            coefficients(check.positive_scalar(dt, "dt"))
+        return T, cell[1], F, unused
+
     out.complete = complete
     s = Step()
     s.step, s.applied, s.rearm, s.output = step, applied, rearm, out
     s.backend = "numba" if kernel is not None else "numpy"
-    s.lane = None
+    s.lane, s.program = None, None
+    if kernel is not None:  # (its lockstep kernels compiled when a batch first asks)
+        from .lanes import program
+
+        s.lane, s.program = lane, lambda: program(law, obs)
     s.z = z_rows.reshape(-1)
     return s

@@ -391,7 +391,10 @@ def ensure_registered(entries: tuple[tuple[str, str, str], ...]) -> None:
     for kind, name, path in entries:
         table = _LAWS if kind == "law" else _OBSERVERS
         if name not in table:
-            cls = _import(path, Law if kind == "law" else ObserverLaw, kind)
+            try:
+                cls = _import(path, Law if kind == "law" else ObserverLaw, kind)
+            except (UnknownNameError, InvalidParameterError):
+                continue  # (not importable here: a run that names it says so)
             table[name] = cls  # type: ignore[assignment]
 
 
