@@ -350,3 +350,11 @@ def test_a_members_runs_go_in_lockstep_and_give_the_results_of_simulate(
         for f in ("t", "q", "v", "tau", "d", "dhat", "E"):
             assert np.array_equal(getattr(a, f), getattr(b, f)), f
         assert (a.verdict, a.reason) == (b.verdict, b.reason)
+
+
+def test_without_observer_is_the_law_alone(arm, true_arm):
+    ctrl = _smc(arm, um.TwoState(L0=100.0, L1=2500.0))
+    bare = ctrl.without_observer()
+    assert bare.observer is None and bare.state_size == 0 and ctrl.state_size == 4
+    a, b = _sim(true_arm, bare, 0.3), _sim(true_arm, _smc(arm), 0.3)
+    assert np.array_equal(a.q, b.q) and not np.any(a.dhat)

@@ -265,13 +265,13 @@ class VectorStages:
         return env
 
     @staticmethod
-    def call(spec: tuple[Callable[..., Any], tuple[str, ...]], env: dict[str, Any], n: int):
+    def call(spec: tuple[Callable[..., Any], tuple[str, ...]], env: dict[str, Any]) -> Any:
         fn, args = spec
         return fn(*[env[a] for a in args])
 
     def run(self, T, P, q, v, q_d, v_d, a_d, M, C, G, *, same_space, has_limit) -> None:
         """Stages 1–3 into ``T`` (z⁺ into its ``zn`` rows; nothing committed)."""
-        lay, r, n = self.lay, self.lay.rows, v.shape[0]
+        lay, r = self.lay, self.lay.rows
         if same_space:
             np.subtract(q_d, q, out=T[r["E"]])
         np.subtract(v_d, v, out=T[r["Ed"]])
@@ -279,16 +279,16 @@ class VectorStages:
             if a in lay.kept:
                 T[r["in_" + a]] = value
         env = self.env(T, P, q, v, q_d, v_d, a_d, M, G, same_space)
-        w, x = self.call(self.law_spec["vectors"], env, n)
+        w, x = self.call(self.law_spec["vectors"], env)
         T[r["w"]], T[r["x"]] = w, x
         vecs = {"w": T[r["w"]], "x": T[r["x"]], "v": v, "v_d": v_d, "a_d": a_d}
         for p in lay.products:
             mat, vec = PRODUCTS[p]
             T[r[p]] = (C.T if mat == "CT" else M if mat == "M" else C) @ vecs[vec]
-        dhat = 0.0 if self.obs_spec is None else self.call(self.obs_spec["estimate"], env, n)
+        dhat = 0.0 if self.obs_spec is None else self.call(self.obs_spec["estimate"], env)
         T[r["dhat"]] = dhat
         env["dhat"] = T[r["dhat"]]
-        T[r["raw"]] = self.call(self.law_spec["torque"], env, n)
+        T[r["raw"]] = self.call(self.law_spec["torque"], env)
         T[r["tau"]] = T[r["raw"]]
         if has_limit:
             lim = P[lay.p_lim]
@@ -306,7 +306,7 @@ class VectorStages:
         for s, name in enumerate(lay.state_names):
             env[name] = T[r[f"{src}{s}"]]
         assert self.obs_spec is not None
-        rates = self.call(self.obs_spec["rate"], env, T.shape[1])
+        rates = self.call(self.obs_spec["rate"], env)
         if lay.k == 1:
             rates = (rates,)
         if not isinstance(rates, tuple | list) or len(rates) != lay.k:

@@ -202,6 +202,12 @@ class MemberController(Controller):
         assert isinstance(self.observer, MemberObserver)
         return self.observer.rate_env(_env(dyn, q, v, q_d, v_d, a_d), x, tau)
 
+    def without_observer(self) -> MemberController:
+        """The same law, gains and torque limit with d̂ = 0 (a new controller)."""
+        return MemberController(
+            self.robot, self.law_class, self.gains, None, torque_limit=self.torque_limit
+        )
+
     def with_gains(self, **gains: object) -> MemberController:
         """A new controller of the same law and observer with some gains replaced."""
         merged = {**self.gains, **{k: per_joint(v, self.nv, k) for k, v in gains.items()}}
