@@ -337,3 +337,22 @@ def test_the_growth_costs_the_same_whatever_the_delay():
         sigma = gm._mode_growth(40.0, 1.0, 200.0, 1e-3, s)
         assert time.perf_counter() - start < 0.5
         assert sigma > 0  # (ω = 40 rad/s across 2·delay ms: unstable)
+
+
+@pytest.mark.parametrize("window", [400, 1001])
+def test_a_long_velocity_filter_is_designed_for_quickly_and_its_check_says_what_it_skips(
+    window, panda_arm
+):
+    """A Savitzky–Golay window of 1001 taps (`dobc.sensing.MAX_WINDOW`) made the exact
+    delayed model ~1000 states: half a minute of eigenvalues a design. Past
+    `MAX_EXACT_STATES` the design keeps its rules and the check says it did not look."""
+    s = Sensing(velocity="difference", velocity_filter="savgol", savgol_window=window)
+    assert gm.model_too_long(s, 1e-3) is not None
+    start = time.perf_counter()
+    g = dobc.default_gains(panda_arm, 1e-3, sensing=s)
+    ctrl = dobc.DampedDOBController(panda_arm, **g)
+    out = dobc.gains.stability_warnings(ctrl, 1e-3, sensing=s)
+    assert time.perf_counter() - start < FAST
+    assert any("its delay margins are not checked" in o for o in out), out
+    short = Sensing(velocity="difference", velocity_filter="savgol", savgol_window=150)
+    assert gm.model_too_long(short, 1e-3) is None  # (still the exact model)

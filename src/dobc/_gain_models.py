@@ -200,6 +200,25 @@ EXACT_MODEL_SIZE = 100
 POLYNOMIAL_DEGREE = 40
 
 
+#: The most states `_mode_growth` takes the eigenvalues of when the polynomial cannot be
+#: used (a filter past `POLYNOMIAL_DEGREE`): 160 cost ~10 ms an evaluation, which design
+#: and checks repeat tens of times; a Savitzky–Golay window of 1001 (`MAX_WINDOW`) would
+#: take ~1 s each, half a minute a design. Past it the exact model is not evaluated
+#: (`model_too_long`): the design keeps its delay and noise rules, the check says so.
+MAX_EXACT_STATES = 160
+
+
+def model_too_long(sensing: Sensing, dt: float) -> int | None:
+    """The states of the delayed loop's model when it is past `MAX_EXACT_STATES` and no
+    cheaper method applies (a long velocity filter), else None."""
+    b, a, _ = sensing._estimator(dt)
+    small = 3 + (b.size - 1) + (a.size - 1)  # (with an observer)
+    if small <= POLYNOMIAL_DEGREE:
+        return None
+    states = small + sensing.measurement_delay + sensing.command_delay
+    return states if states > MAX_EXACT_STATES else None
+
+
 def _model_kind(L: float | None, dt: float, sensing: Sensing) -> str:
     """How `_mode_growth` computes: ``"matrix"`` (`_mode_matrix` of at most
     `EXACT_MODEL_SIZE` states), ``"polynomial"`` (its filter and observer of at most
@@ -579,7 +598,10 @@ def _keep_margin(
     w: float, modes: list[tuple[float, float]], bw: np.ndarray, dt: float, sensing: Sensing
 ) -> tuple[float, np.ndarray]:
     """ω and L lowered together by steps of 0.8 until every mode (ω_j/ω ratio, ζ_j) of
-    the exact delayed model is stable with the loop gain × `DESIGN_GAIN_MARGIN`."""
+    the exact delayed model is stable with the loop gain × `DESIGN_GAIN_MARGIN` (left as
+    they are where that model is too long to evaluate: `model_too_long`)."""
+    if model_too_long(sensing, dt) is not None:
+        return w, bw
     for _ in range(40):
         Ls = sorted({float(np.min(bw)), float(np.max(bw))})
         if all(

@@ -29,10 +29,12 @@ from . import _validation as check
 from ._gain_models import (
     DELAY_DESIGN,
     DESIGN_GAIN_MARGIN,
+    MAX_EXACT_STATES,
     OBSERVER_DELAY_DESIGN,
     _mode_growth,
     _modes,
     _observer_range,
+    model_too_long,
 )
 from .controllers import (
     ComputedTorqueController,
@@ -394,7 +396,15 @@ def _sensing_warnings(
         f"{sensing.command_delay} periods + velocity lag {sensing.velocity_lag(dt) * 1e3:.3g} ms"
     )
     L = None if controller.observer is None else controller.observer.gain
-    if law_modes is not None and not undamped:
+    too_long = model_too_long(sensing, dt)
+    if law_modes is not None and not undamped and too_long is not None:
+        out.append(
+            f"{name}: the sensing's velocity filter makes the delayed loop's exact model"
+            f" {too_long} states long, past the {MAX_EXACT_STATES} it is evaluated at"
+            " (dobc._gain_models.MAX_EXACT_STATES): its delay margins are not checked;"
+            " shorten the filter, or simulate the loop through the sensing to judge them"
+        )
+    elif law_modes is not None and not undamped:
         w, zeta, _ = law_modes
         rate, j = _worst_mode(controller, law_modes, dt, sensing)
         obs = "" if L is None else f", observer L = {_gains_text(L)} rad/s"
