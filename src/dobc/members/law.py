@@ -336,31 +336,27 @@ def _builtins() -> None:
     from . import ndob, slotine_li  # noqa: F401  (they register themselves)
 
 
+def _resolve(name: object, table: dict, base: type, what: str) -> Any:
+    _builtins()
+    if isinstance(name, str) and ":" in name:
+        return _import(name, base, what)
+    if isinstance(name, str) and name in table:
+        return table[name]
+    raise UnknownNameError(
+        f"unknown {what} {check.quoted(name)}; known: {', '.join(table)}, or an import"
+        f" path 'module:Class' of a dobc.{base.__name__}"
+    )
+
+
 def resolve_law(name: str) -> type[Law]:
     """The member law called ``name``: a registered name or an import path
     ``"module:Class"`` (`UnknownNameError` listing the known names)."""
-    _builtins()
-    if isinstance(name, str) and ":" in name:
-        return _import(name, Law, "law")
-    if name in _LAWS:
-        return _LAWS[name]
-    raise UnknownNameError(
-        f"unknown law {check.quoted(name)}; known: {', '.join(law_names())}, or an import"
-        " path 'module:Class' of a dobc.Law"
-    )
+    return _resolve(name, _LAWS, Law, "law")
 
 
 def resolve_observer(name: str) -> type[ObserverLaw]:
     """The member observer called ``name`` (as `resolve_law`)."""
-    _builtins()
-    if isinstance(name, str) and ":" in name:
-        return _import(name, ObserverLaw, "observer")
-    if name in _OBSERVERS:
-        return _OBSERVERS[name]
-    raise UnknownNameError(
-        f"unknown observer {check.quoted(name)}; known: {', '.join(observer_names())}, or an"
-        " import path 'module:Class' of a dobc.ObserverLaw"
-    )
+    return _resolve(name, _OBSERVERS, ObserverLaw, "observer")
 
 
 def law_names() -> list[str]:
