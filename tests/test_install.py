@@ -104,3 +104,22 @@ def test_non_editable_install_finds_the_urdfs(tmp_path):
     )
     assert run.returncode == 0, run.stdout + run.stderr
     assert run.stdout.startswith("OK")
+
+
+def test_every_subpackage_is_installed():
+    """pyproject lists the packages a non-editable install copies: each folder of
+    src/dobc with an __init__.py must be among them (a missing one imports from a
+    checkout and fails from a wheel)."""
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"
+    ])  # fmt: skip
+    found = {
+        ".".join(p.parent.relative_to(ROOT / "src").parts)
+        for p in (ROOT / "src" / "dobc").rglob("__init__.py")
+    }
+    assert found <= listed, sorted(found - listed)
