@@ -358,3 +358,26 @@ def test_without_observer_is_the_law_alone(arm, true_arm):
     assert bare.observer is None and bare.state_size == 0 and ctrl.state_size == 4
     a, b = _sim(true_arm, bare, 0.3), _sim(true_arm, _smc(arm), 0.3)
     assert np.array_equal(a.q, b.q) and not np.any(a.dhat)
+
+
+def test_the_built_in_names_are_reserved():
+    from dobc import compare
+
+    assert set(members_law._RESERVED_LAWS) == set(compare._CONTROLLERS)
+
+
+def test_a_law_reading_dt_runs_sampled_and_says_why_not_continuous(arm, true_arm):
+    class PerPeriod(dobc.Law):  # a gain given per control period
+        name, gains = "per_period", ("kp", "kd")
+
+        def vectors(a_d, v_d):
+            return a_d, v_d
+
+        def torque(Mw, Cx, G, E, Ed, dhat, dt, kp, kd):
+            return Mw + Cx + G + (kp * 1e-3 / dt) * E + kd * Ed + dhat
+
+    ctrl = PerPeriod.controller(arm, kp=400.0, kd=40.0)
+    plain = um.PDPlusLike.controller(arm, kp=400.0, kd=40.0)
+    assert_allclose(_sim(true_arm, ctrl, 0.3).q, _sim(true_arm, plain, 0.3).q, atol=1e-12)
+    with pytest.raises(InvalidParameterError, match=r"reads 'dt', which the continuous-time"):
+        dobc.simulate(true_arm, ctrl, tl.paper_reference(), 0.1)

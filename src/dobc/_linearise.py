@@ -36,7 +36,8 @@ _SUBSTEPS = 4
 def _advance(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
              dt: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(q, q̇) after dt of the nominal model under the constant τ (RK4 in the tangent
-    space)."""
+    space, continuous joints included: `dobc._integrate.PlantStepper` steps a `Plant`'s
+    own state in place, where this map is evaluated at arbitrary states)."""
     h = dt / _SUBSTEPS
 
     def acc(qq: np.ndarray, vv: np.ndarray) -> np.ndarray:
@@ -59,7 +60,9 @@ def loop_growth(controller: Controller, dt: float, q_star: np.ndarray) -> float:
     """σ = ln ρ / dt [1/s] of the linearised one-period map at rest at ``q_star`` (see
     the module's docstring): > 0, a mode grows like e^{σt}; < 0, every mode decays.
     Computed on a copy of ``controller``."""
-    controller = copy.deepcopy(controller)  # (its own step and state: the caller's untouched)
+    # a copy with a step of its own (`Controller.__setstate__` builds one): the caller's
+    # state and output untouched, the robot and gains shared
+    controller = copy.copy(controller)
     model = controller.robot.model
     data = model.createData()
     n, k = controller.nv, controller.state_size

@@ -5,11 +5,13 @@ controllers. Run one at a time, a control period is a few dozen small Pinocchio 
 and the Python around each. In lockstep, every run ("lane") of the batch is at the same
 period: the plant's RK4 stages are one ABA call for every lane
 (``pinocchio.abaInParallel``) and one compiled call (`dobc._lanes`), the controllers'
-equations one compiled call (`dobc.equations.lockstep_kernel`, each lane the
-`dobc.equations.step_kernel` its controller runs alone), the record one more; only
-M_n, C_n, G_n stay a Pinocchio call per lane. A run that diverges leaves the batch at
-its own period; the others go on. The runs through one non-ideal `dobc.Sensing` are one
-batch (`dobc._sensing_lanes`: every lane's measurement and drive in one pass).
+equations one compiled call (the lanes' program, `dobc.members.lanes`: each lane the
+compiled step its controller runs alone — `dobc.equations.step_kernel` for the
+built-ins, a member pair's generated one), the record one more; only M_n, C_n, G_n
+stay a Pinocchio call per lane. A run that diverges leaves the batch at its own
+period; the others go on. The runs through one non-ideal `dobc.Sensing` and one
+program are one batch (`dobc._sensing_lanes`: every lane's measurement and drive in
+one pass).
 
 Each lane computes what `dobc.simulate` computes for its run — the same operations on
 the same numbers — so the `Result`\\ s are those of N `simulate` calls bit for bit
@@ -17,8 +19,8 @@ the same numbers — so the `Result`\\ s are those of N `simulate` calls bit for
 and torque limits, to 0 difference; the promise is 1e-12). What the lockstep does not
 take runs through `simulate`, one run after another, in the same call: a plant that is
 not a `dobc.Plant` (MuJoCo), continuous joints (nq ≠ nv), a plant's ``sensor_noise``, a
-friction model of your own, a controller with a law of its own or without the compiled
-step (numba not installed, ``DOBC_BACKEND=numpy``).
+friction model of your own, a `Controller` subclass with a law of its own, or a
+controller without the compiled step (numba not installed, ``DOBC_BACKEND=numpy``).
 
 The preparation is linear in the runs: each distinct run (controller, reference and
 initial state) is checked and its `Simulator` built once, a repeat of it (``[ctrl] *

@@ -82,6 +82,12 @@ CSV_COLUMNS = (
 )
 
 _CONTROLLERS = ("paper", "damped_dob", "computed_torque", "pd_plus")
+#: The built-in laws with gains (K_p, K_d), by name.
+_KP_KD_LAWS: dict[str, type[Controller]] = {
+    "damped_dob": DampedDOBController,
+    "computed_torque": ComputedTorqueController,
+    "pd_plus": PDPlusController,
+}
 _OBSERVERS = ("none", "paper", "ndob")
 
 
@@ -137,11 +143,7 @@ def make_controller(
                 "the paper's law takes observer 'none' or 'paper' (its observer assumes its law)"
             )
         return PaperDOBController(robot, g["mu"], g["psi"], observer=obs == "paper")
-    cls = {
-        "damped_dob": DampedDOBController,
-        "computed_torque": ComputedTorqueController,
-        "pd_plus": PDPlusController,
-    }[name]
+    cls = _KP_KD_LAWS[name]
     bandwidth = g["observer_bandwidth"] if obs is not None else None  # none: no bandwidth
     if name == "damped_dob":
         return cls(robot, g["kp"], g["kd"], bandwidth, observer=obs)
@@ -220,12 +222,7 @@ def _member_controller(
         obs = cls(**observer_gains(cls, robot, np.asarray(g["observer_bandwidth"]), dt))
     if name in _CONTROLLERS:  # a built-in law beside a member observer
         wrapped = None if obs is None else MemberObserver(robot, obs)
-        ctrl_cls = {
-            "damped_dob": DampedDOBController,
-            "computed_torque": ComputedTorqueController,
-            "pd_plus": PDPlusController,
-        }[name]
-        return ctrl_cls(robot, g["kp"], g["kd"], observer=wrapped)
+        return _KP_KD_LAWS[name](robot, g["kp"], g["kd"], observer=wrapped)
     law = resolve_law(name)
     gains = {k: v for k, v in g.items() if k != "observer_bandwidth"}
     return law.controller(robot, observer=obs, **gains)

@@ -27,17 +27,13 @@ import pinocchio as pin
 
 from .. import _validation as check
 from .._crba import _crba_in_data
+from ..equations import BAD_SHAPE, NOT_FINITE, OK, STATE_BOUND
 from ..errors import InvalidParameterError
 from .law import PRODUCTS, Law, ObserverLaw
 
 if TYPE_CHECKING:
     from .._step import Step
     from .controller import MemberController
-
-#: The kernel's verdicts (those of `dobc.equations.step_kernel`).
-OK, NOT_FINITE, BAD_SHAPE = 0, 1, 2
-#: The largest |z| a state may reach (`dobc.equations.STATE_BOUND`).
-STATE_BOUND = 1e150
 
 
 class Layout:
@@ -46,10 +42,11 @@ class Layout:
     def __init__(self, law: type[Law], obs: type[ObserverLaw] | None) -> None:
         lspec = law.spec()
         ospec = obs.spec() if obs is not None else {}
-        used: set[str] = set()
+        #: every argument some function of the pair reads
+        self.used: set[str] = set()
         for _, args in (*lspec.values(), *ospec.values()):
-            used.update(args)
-        self.products = [p for p in PRODUCTS if p in used]
+            self.used.update(args)
+        self.products = [p for p in PRODUCTS if p in self.used]
         self.k = obs.states if obs is not None else 0
         # the inputs the observer's rate reads, kept for `Controller.applied`
         rate_args = ospec["rate"][1] if obs is not None else ()
@@ -320,7 +317,7 @@ class VectorStages:
 # ------------------------------------------------------------------ the step
 def member_step(ctrl: MemberController) -> Step:
     """The `dobc._step.Step` of a member controller (see the module's docstring)."""
-    from .._step import Step, StepOutput, checked_input, finite_output
+    from .._step import Step, StepOutput, bounded_state, checked_input, finite_output
 
     law, obs = ctrl.law_class, type(ctrl.observer_law) if ctrl.observer_law else None
     lay = Layout(law, obs)
@@ -329,9 +326,7 @@ def member_step(ctrl: MemberController) -> Step:
     data = model.createData()
     n, nq = ctrl.nv, ctrl.nq
     same_space = nq == n
-    needs_q = {"q", "q_d"} & {a for _, args in (*law.spec().values(),) for a in args}
-    if obs is not None:
-        needs_q |= {"q", "q_d"} & {a for _, args in obs.spec().values() for a in args}
+    needs_q = {"q", "q_d"} & lay.used
     if needs_q and not same_space:
         raise InvalidParameterError(
             f"{law.__name__}: its functions read {', '.join(sorted(needs_q))}, which are not"
@@ -368,6 +363,10 @@ def member_step(ctrl: MemberController) -> Step:
         P.flags.writeable = False
         cell[0], cell[1] = dt, P
 
+    # the rows a step writes (what its finiteness verdict reads: not the states it
+    # keeps, nor the record's M_n a, C_n v, which `complete` writes)
+    kept_rows = {r["Ma"], r["Cv"], *(r[f"{p}{s}"] for p in ("z", "zp") for s in range(lay.k))}
+    written = np.array([i for i in range(lay.n_rows) if i not in kept_rows])
     z_rows = T[r["z0"] : r["z0"] + lay.k] if lay.k else T[:0]
     zn_rows = T[r["zn0"] : r["zn0"] + lay.k] if lay.k else T[:0]
     zp_rows = T[r["zp0"] : r["zp0"] + lay.k] if lay.k else T[:0]
@@ -385,15 +384,13 @@ def member_step(ctrl: MemberController) -> Step:
         with np.errstate(all="ignore"):
             stages.run(T, cell[1], q, v, q_d, v_d, a_d, M, C, G, same_space=same_space,
                        has_limit=limit is not None)  # fmt: skip
-        finite = bool(np.all(np.isfinite(T)))
+        finite = bool(np.all(np.isfinite(T[written])))
         bounded = float(np.max(np.abs(zn_rows), initial=0.0)) <= STATE_BOUND
         if not (finite and bounded):
             if not strict:
                 return None
             finite_output(T[r["tau"]], "τ", who)
             finite_output(zn_rows, "the next observer state", who)
-            from .._step import bounded_state
-
             bounded_state(zn_rows, who)
         if saturated is not None:
             np.not_equal(T[r["tau"]], T[r["raw"]], out=saturated)

@@ -2,51 +2,80 @@
 
 Its real-loop `step` is the pair's step (`dobc.members.compile`); its continuous-time
 pieces (`Controller.torque`, `state_derivative`, for `dobc.simulate`'s continuous mode)
-call the same functions on whole vectors. The observer is wrapped as a
+call the same functions on whole vectors (without ``dt``: a function that reads it runs
+sampled only). The observer is wrapped as a
 `dobc.observers.Observer` (`MemberObserver`), so whatever reads a controller's observer
 — its gain, its state size, its estimate — reads a member's the same way.
 """
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._validation import per_joint
 from ..controllers import Controller
 from ..errors import InvalidParameterError
 from ..observers import Observer, _gains_text
-from .law import Law, ObserverLaw
+from .law import PRODUCTS, Law, ObserverLaw
 
 if TYPE_CHECKING:
     from .._dynamics import NominalDynamics
     from ..robot import RobotModel
 
 
-def _env(dyn: NominalDynamics, q, v, q_d, v_d, a_d, dt: float = np.nan) -> dict[str, Any]:
-    """The vocabulary on whole vectors at one state (products computed on demand)."""
+class _Env(dict):
+    """The vocabulary on whole vectors at one state: the products with M_n and C_n
+    computed when a function first reads them."""
+
+    def __init__(self, dyn: NominalDynamics, values: dict[str, Any]) -> None:
+        super().__init__(values)
+        self.dyn = dyn
+
+    def __missing__(self, name: str) -> np.ndarray:
+        if name not in PRODUCTS or name in ("Mw", "Cx"):
+            raise KeyError(name)
+        mat, vec = PRODUCTS[name]
+        M, C = self.dyn.M, self.dyn.C
+        value = (C.T if mat == "CT" else M if mat == "M" else C) @ self[vec]
+        self[name] = value
+        return value
+
+
+def _env(dyn: NominalDynamics, q, v, q_d, v_d, a_d) -> _Env:
+    """The vocabulary at one state for the continuous-time pieces (no ``dt``: they are
+    the equations without a period)."""
     E = dyn.difference(q, q_d)
-    env: dict[str, Any] = {"v": v, "v_d": v_d, "a_d": a_d, "E": E, "Ed": v_d - v}
+    env = {"v": v, "v_d": v_d, "a_d": a_d, "E": E, "Ed": v_d - v}
     if dyn.nq == dyn.nv:
         env["q"], env["q_d"] = q, q_d
-    env["G"], env["m"], env["dt"] = dyn.G.copy(), np.diagonal(dyn.M).copy(), dt
-    M, C = dyn.M, dyn.C
-    env["Mv"], env["Cv"], env["CTv"] = M @ v, C @ v, C.T @ v
-    env["CTvd"], env["Mad"], env["Cvd"] = C.T @ v_d, M @ a_d, C @ v_d
-    return env
+    env["G"], env["m"] = dyn.G.copy(), np.diagonal(dyn.M).copy()
+    return _Env(dyn, env)
 
 
-def _call(member: type, fname: str, env: Mapping[str, Any]) -> Any:
-    fn, args = member.spec()[fname]  # type: ignore[attr-defined]
+def _call(member: type, fname: str, env: Mapping[str, Any], fn=None, args=None) -> Any:
+    """``member.fname`` on ``env``'s values, a missing one named (``fn``, ``args``: a
+    function outside `spec`, e.g. ``initial``)."""
+    if fn is None:
+        fn, args = member.spec()[fname]  # type: ignore[attr-defined]
     try:
-        return fn(*[env[a] for a in args])
+        values = [env[a] for a in args]
     except KeyError as exc:
-        raise InvalidParameterError(
-            f"{member.__name__}.{fname} reads {exc.args[0]!r}, which this arm does not give"
-            " per joint (nq ≠ nv)"
-        ) from None
+        name = exc.args[0]
+        why = (
+            "which the continuous-time pieces do not have (they are the equations without a"
+            " period): simulate it sampled"
+            if name == "dt"
+            else "the law's product, known beside a member law only"
+            if name in ("Mw", "Cx")
+            else "which this arm does not give per joint (nq ≠ nv)"
+            if name in ("q", "q_d")
+            else "which is not in its vocabulary"
+        )
+        raise InvalidParameterError(f"{member.__name__}.{fname} reads {name!r}, {why}") from None
+    return fn(*values)
 
 
 class MemberObserver(Observer):
@@ -75,12 +104,12 @@ class MemberObserver(Observer):
         names = self.member.state_names()
         return {name: z[s * self.nv : (s + 1) * self.nv] for s, name in enumerate(names)}
 
-    def estimate_env(self, env: dict[str, Any], z: np.ndarray) -> np.ndarray:
-        full = {**env, **self.values, **self._states(z)}
+    def estimate_env(self, env: _Env, z: np.ndarray) -> np.ndarray:
+        full = _Env(env.dyn, {**env, **self.values, **self._states(z)})
         return np.broadcast_to(_call(self.member, "estimate", full), (self.nv,)).astype(float)
 
-    def rate_env(self, env: dict[str, Any], z: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        full = {**env, **self.values, **self._states(z), "tau": tau}
+    def rate_env(self, env: _Env, z: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        full = _Env(env.dyn, {**env, **self.values, **self._states(z), "tau": tau})
         full["dhat"] = self.estimate_env(env, z)
         rates = _call(self.member, "rate", full)
         rates = (rates,) if self.k == 1 else tuple(rates)
@@ -104,11 +133,9 @@ class MemberObserver(Observer):
         env = _env(dyn, q, v, q, zero, zero)
         init = getattr(self.member, "initial", None)
         if init is not None:
-            import inspect
-
-            args = list(inspect.signature(init).parameters)
-            full = {**env, **self.values, "dhat0": dhat0}
-            states = init(*[full[a] for a in args])
+            args = tuple(inspect.signature(init).parameters)
+            full = _Env(dyn, {**env, **self.values, "dhat0": dhat0})
+            states = _call(self.member, "initial", full, init, args)
             states = (states,) if self.k == 1 else tuple(states)
             return np.concatenate([np.broadcast_to(s, (self.nv,)) for s in states]).astype(float)
         z = np.zeros(self.state_size)
@@ -161,9 +188,6 @@ class MemberController(Controller):
         self.observer_law = observer
         obs = MemberObserver(robot, observer) if observer is not None else None
         self.observer_gains = obs.values if obs is not None else {}
-        for g, value in self.gains.items():  # the gains as attributes too (ctrl.kd)
-            if not hasattr(type(self), g):
-                setattr(self, g, value)
         super().__init__(robot, obs, torque_limit=torque_limit)
 
     def __repr__(self) -> str:
@@ -182,11 +206,17 @@ class MemberController(Controller):
         q = dyn._q
         return self._law_torque(dyn, q, v, _integrate(dyn, q, E), v_d, a_d, np.zeros(self.nv))
 
-    def _law_torque(self, dyn, q, v, q_d, v_d, a_d, dhat) -> np.ndarray:
-        env = {**_env(dyn, q, v, q_d, v_d, a_d), **self.gains}
+    def _law_env(self, dyn, q, v, q_d, v_d, a_d) -> _Env:
+        """The vocabulary with the law's gains and its products M_n w, C_n x."""
+        env = _env(dyn, q, v, q_d, v_d, a_d)
+        env.update(self.gains)
         w, x = _call(self.law_class, "vectors", env)
         env["Mw"] = dyn.M @ np.broadcast_to(w, (self.nv,))
         env["Cx"] = dyn.C @ np.broadcast_to(x, (self.nv,))
+        return env
+
+    def _law_torque(self, dyn, q, v, q_d, v_d, a_d, dhat) -> np.ndarray:
+        env = self._law_env(dyn, q, v, q_d, v_d, a_d)
         env["dhat"] = dhat
         return np.broadcast_to(_call(self.law_class, "torque", env), (self.nv,)).astype(float)
 
@@ -200,17 +230,10 @@ class MemberController(Controller):
             return np.zeros(0)
         dyn = self._dyn.update(q, v)
         assert isinstance(self.observer, MemberObserver)
-        return self.observer.rate_env(_env(dyn, q, v, q_d, v_d, a_d), x, tau)
+        return self.observer.rate_env(self._law_env(dyn, q, v, q_d, v_d, a_d), x, tau)
 
     def without_observer(self) -> MemberController:
         """The same law, gains and torque limit with d̂ = 0 (a new controller)."""
         return MemberController(
             self.robot, self.law_class, self.gains, None, torque_limit=self.torque_limit
-        )
-
-    def with_gains(self, **gains: object) -> MemberController:
-        """A new controller of the same law and observer with some gains replaced."""
-        merged = {**self.gains, **{k: per_joint(v, self.nv, k) for k, v in gains.items()}}
-        return MemberController(
-            self.robot, self.law_class, merged, self.observer_law, torque_limit=self.torque_limit
         )

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from ..equations import lane_matrix
-from .compile import OK, Layout, _joint_expr, compiled_kernel
+from ..equations import OK, lane_matrix
+from .compile import Layout, _joint_expr, compiled_kernel
 from .law import Law, ObserverLaw
 
 

@@ -305,7 +305,7 @@ def register(member: type) -> type:
     return member
 
 
-#: Names of the built-in controllers that are not (yet) members.
+#: Names of the built-in controllers that are not (yet) members (`dobc.compare`'s).
 _RESERVED_LAWS = ("paper", "damped_dob", "computed_torque", "pd_plus")
 _RESERVED_OBSERVERS = ("paper", "none")
 
@@ -332,12 +332,7 @@ def _import(spec: str, base: type, what: str) -> type:
     return obj
 
 
-def _builtins() -> None:
-    from . import ndob, slotine_li  # noqa: F401  (they register themselves)
-
-
 def _resolve(name: object, table: dict, base: type, what: str) -> Any:
-    _builtins()
     if isinstance(name, str) and ":" in name:
         return _import(name, base, what)
     if isinstance(name, str) and name in table:
@@ -361,13 +356,11 @@ def resolve_observer(name: str) -> type[ObserverLaw]:
 
 def law_names() -> list[str]:
     """The registered laws' names (the built-in controllers' besides)."""
-    _builtins()
     return list(_LAWS)
 
 
 def observer_names() -> list[str]:
     """The registered observers' names."""
-    _builtins()
     return list(_OBSERVERS)
 
 
@@ -399,5 +392,4 @@ def is_member_name(name: object, kind: str) -> bool:
     path (not checked here)."""
     if not isinstance(name, str):
         return False
-    _builtins()
     return ":" in name or name in (_LAWS if kind == "law" else _OBSERVERS)

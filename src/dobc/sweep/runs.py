@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import _jit, sizing
 from ..batch import simulate_many
-from ..compare import make_controller
+from ..compare import _KP_KD_LAWS, make_controller
 from ..errors import InvalidParameterError
 from ..friction import Friction, KarnoppRevised
 from ..gains import PAPER_MIN_KP, DOBCStabilityWarning, default_gains, paper_gains_from_bandwidth
@@ -59,7 +59,7 @@ def _gains(
         mu, psi = paper_gains_from_bandwidth(kp, js["observer_bandwidth"] * b)
         return {"mu": mu, "psi": psi}
     g = base(controller)
-    if controller not in ("damped_dob", "pd_plus", "computed_torque"):  # a member law:
+    if controller not in _KP_KD_LAWS:  # a member law:
         # its own design rule at the scaled ω
         from ..gains import DEFAULT_DAMPING_RATIO, _member_design, member_frequency
         from ..members.law import resolve_law
