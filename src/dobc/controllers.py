@@ -127,6 +127,12 @@ class Controller(ABC):
     ) -> np.ndarray:
         """τ without the disturbance estimate [N·m]."""
 
+    def member_law(self) -> tuple[type, dict[str, np.ndarray]] | None:
+        """The `dobc.Law` this controller's `law` is, with its gains by name as the
+        controller holds them now (read at every `reset`); None for a law of its own
+        (a subclass with another `law`: the generic step runs it)."""
+        return None
+
     @property
     def state_size(self) -> int:
         """Size of the controller's state x (the observer's z; 0 without observer)."""

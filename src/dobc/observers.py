@@ -53,6 +53,11 @@ class Observer(ABC):
     def __repr__(self) -> str:
         return f"{type(self).__name__}(nv={self.nv}, gain={_gains_text(self.gain)})"
 
+    def member_law(self) -> tuple[type, dict[str, np.ndarray]] | None:
+        """The `dobc.ObserverLaw` this observer is, with its gains by name as it holds
+        them now; None for an observer of its own (the generic step runs it)."""
+        return None
+
     def p(self, dyn: NominalDynamics, v: np.ndarray) -> np.ndarray:
         """p(q, v) = φ⁻¹ v = L M_n(q) v (paper (32), (49))."""
         return self.gain * (dyn.M @ v)

@@ -315,11 +315,28 @@ class VectorStages:
 
 
 # ------------------------------------------------------------------ the step
+def member_pair(ctrl: MemberController) -> tuple[type[Law], type[ObserverLaw] | None]:
+    """The member law and observer ``ctrl`` runs (`dobc.Controller.member_law`, the
+    observer's `dobc.observers.Observer.member_law`)."""
+    pair = ctrl.member_law()
+    assert pair is not None, "member_step of a controller that is not a member's"
+    obs = ctrl.observer.member_law() if ctrl.observer is not None else None
+    return pair[0], (obs[0] if obs is not None else None)
+
+
+def member_gains(ctrl: MemberController) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The law's and the observer's gains by name, as ``ctrl`` holds them now."""
+    pair = ctrl.member_law()
+    obs = ctrl.observer.member_law() if ctrl.observer is not None else None
+    assert pair is not None
+    return pair[1], (obs[1] if obs is not None else {})
+
+
 def member_step(ctrl: MemberController) -> Step:
     """The `dobc._step.Step` of a member controller (see the module's docstring)."""
     from .._step import Step, StepOutput, bounded_state, checked_input, finite_output
 
-    law, obs = ctrl.law_class, type(ctrl.observer_law) if ctrl.observer_law else None
+    law, obs = member_pair(ctrl)
     lay = Layout(law, obs)
     r = lay.rows
     model = ctrl.robot.model
@@ -353,11 +370,17 @@ def member_step(ctrl: MemberController) -> Step:
 
     def coefficients(dt: float) -> None:
         P = np.zeros((lay.n_p, n))
+        law_gains, obs_gains = member_gains(ctrl)  # (re-read: a reset may follow a change)
         for g, i in lay.law_gains.items():
-            P[i] = ctrl.gains[g]
-        if ctrl.observer_law is not None:
-            for g, i in lay.obs_gains.items():
-                P[i] = ctrl.observer_gains[g]
+            P[i] = law_gains[g]
+        for g, i in lay.obs_gains.items():
+            P[i] = obs_gains[g]
+        bw = obs.bandwidth if obs is not None and obs.bandwidth in lay.obs_gains else None
+        if bw is not None and not math.isfinite(float(np.max(np.abs(P[lay.obs_gains[bw]]))) * dt):
+            raise InvalidParameterError(
+                f"dt = {dt!r} s times the observer gain {float(np.max(P[lay.obs_gains[bw]]))!r}"
+                " overflows; dt is a control period [s]"
+            )
         P[lay.p_lim] = np.inf if limit is None else limit
         P[lay.p_dt] = dt
         P.flags.writeable = False

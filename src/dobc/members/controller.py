@@ -96,6 +96,9 @@ class MemberObserver(Observer):
     def state_size(self) -> int:
         return self.k * self.nv
 
+    def member_law(self) -> tuple[type[ObserverLaw], dict[str, np.ndarray]]:
+        return self.member, self.values
+
     def __repr__(self) -> str:
         gains = ", ".join(f"{g}={_gains_text(v)}" for g, v in self.values.items())
         return f"{self.member.__name__}(nv={self.nv}, {gains})"
@@ -201,6 +204,9 @@ class MemberController(Controller):
     @property
     def observer_kind(self) -> str:
         return "none" if self.observer_law is None else type(self.observer_law).name
+
+    def member_law(self) -> tuple[type[Law], dict[str, np.ndarray]]:
+        return self.law_class, self.gains
 
     def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
         q = dyn._q
