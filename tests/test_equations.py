@@ -1,14 +1,12 @@
-"""`dobc.equations`: the one statement of the laws and observers, and what is built on it.
+"""The built-in laws and observers: each a member stated once, in the docs as in the code.
 
-Oracles: docs/equations.md §14 (each equation's line), the equations evaluated directly
-on vectors (against the symbolic map the numpy step applies), and a law written here as a
-plain-numpy subclass (against the built-in law, over whole runs).
+Oracles: docs/equations.md §14 (each member's functions as the source returns them), and
+a law written here as a plain-numpy subclass (against the built-in law, over whole runs).
 """
 
 from __future__ import annotations
 
 import inspect
-import re
 import warnings
 from pathlib import Path
 
@@ -16,7 +14,6 @@ import numpy as np
 import pytest
 
 import dobc
-from dobc import equations as eq
 from dobc.bench import NumpyPDPlus
 from dobc.controllers import Controller, PDPlusController
 from dobc.gains import DOBCStabilityWarning, joint_space_gains
@@ -29,79 +26,52 @@ DOCS = Path(__file__).resolve().parents[1] / "docs" / "equations.md"
 
 def _section_14() -> str:
     text = DOCS.read_text(encoding="utf-8")
-    return text[text.index("## 14.") :]
+    return text[text.index("## 14.") : text.index("## 15.")]
 
 
-def test_each_equation_is_a_line_of_the_docs_in_order():
-    lines = [ln.strip() for ln in _section_14().splitlines() if ln.startswith("    ")]
-    stated = [inspect.getdoc(f).strip() for f in eq.FUNCTIONS]
-    assert stated == lines[: len(stated)]
+BUILTINS = (
+    dobc.laws.Paper, dobc.laws.PDPlus, dobc.laws.ComputedTorque, dobc.laws.SlotineLi,
+    dobc.observers.PaperAsPrinted, dobc.observers.PaperDecoupled, dobc.observers.NDOB,
+)  # fmt: skip
 
 
-def test_each_equation_reads_as_its_line():
-    """The code of each equation is its docstring's right-hand side, term for term (up to
-    names): the symbols of the line, mapped to the argument names, appear in the return
-    expression, and nothing else does."""
-    symbols = {
-        "M_n q̈_d": "Ma_d", "C_n q̇_d": "Cv_d", "G_n": "G", "K_p E": "kp * E",
-        "K_d Ė": "kd * Ed", "d̂": "dhat", "M_n u": "Mu", "C_n q̇": "Cv", "q̈_d": "a_d",
-        "L M_n q̇": "L * Mv", "C_nᵀ x": "CTx", "C_nᵀ q̇": "CTv", "dt ż": "dt * zdot",
-        "τ": "tau", "z": "z",
-    }  # fmt: skip
-    for f in eq.FUNCTIONS[2:9]:
-        line = inspect.getdoc(f)
-        body = inspect.getsource(f).split("return", 1)[1].strip()
-        rhs = line.split("=", 1)[1]
-        for sym, code in sorted(symbols.items(), key=lambda kv: -len(kv[0])):
-            if sym in rhs:
-                assert code in body, (f.__name__, sym, code, body)
-                rhs = rhs.replace(sym, "")
-        assert not re.sub(r"[\s+−()L]", "", rhs), (f.__name__, rhs)
+def _returned(fn) -> str:
+    """The expression a member function returns (its one ``return`` line)."""
+    lines = [ln.strip() for ln in inspect.getsource(fn).splitlines()]
+    (ret,) = [ln for ln in lines if ln.startswith("return ")]
+    return ret[len("return ") :].split("  #")[0].strip()
 
 
-def test_the_equations_give_the_same_numbers_on_floats_and_on_vectors():
-    rng = np.random.default_rng(0)
-    for f in eq.FUNCTIONS:
-        n_args = len(inspect.signature(f).parameters)
-        vectors = [rng.normal(size=5) for _ in range(n_args)]
-        if f is eq.saturate:
-            vectors[1] = np.abs(vectors[1])
-        whole = f(*vectors)
-        for j in range(5):
-            assert f(*(float(x[j]) for x in vectors)) == pytest.approx(whole[j], abs=1e-15)
+@pytest.mark.parametrize("member", BUILTINS, ids=lambda m: m.__qualname__)
+def test_each_built_in_member_is_stated_in_the_docs_as_in_the_code(member):
+    """docs/equations.md §14 lists each built-in member's gains and, line by line, what
+    each of its functions returns, as the source writes it."""
+    section = _section_14()
+    where = f"{member.__module__.rsplit('.', 1)[0]}.{member.__name__}"
+    head = f"    {member.name} ({where}), gains {', '.join(member.gains)}:\n"
+    assert head in section, head
+    stated = {}
+    for line in section[section.index(head) + len(head) :].splitlines():
+        if not line.startswith(" " * 8):
+            break
+        fname, _, expr = line.strip().partition(": ")
+        stated[fname] = expr
+    functions = [
+        f for f in ("vectors", "torque", "estimate", "rate", "initial") if hasattr(member, f)
+    ]
+    assert list(stated) == functions, (member, stated)
+    for fname in functions:
+        assert stated[fname] == _returned(getattr(member, fname)), (member, fname)
 
 
-@pytest.mark.parametrize("law", [eq.PAPER, eq.PD, eq.CT])
-@pytest.mark.parametrize("obs", [eq.NO_OBSERVER, eq.PAPER_OBSERVER, eq.NDOB])
-def test_the_numpy_steps_map_is_the_equations(law, obs):
-    """`linear_step` (what the numpy step multiplies by) gives, on random rows, what the
-    equations give called directly on them."""
-    if law == eq.CT and obs == eq.PAPER_OBSERVER:
-        pytest.skip("the paper's observer is refused beside computed torque")
-    rng = np.random.default_rng(law * 3 + obs)
-    n = 6
-    kp, kd, L, kpo, kdo = (rng.uniform(1, 50, n) for _ in range(5))
-    dt = 1e-3
-    rows = {name: rng.normal(size=n) for name in eq.StepTable.INPUTS}
-    lin = eq.linear_step(law, obs, kp, kd, L, kpo, kdo, dt)
-    r = rows
-    dhat = eq.disturbance_estimate(r["z"], r["Mv"], L) if obs else 0.0 * r["z"]
-    tau = eq.law_torque(law, r["Mw"], r["Cx"], r["G"], r["E"], r["Ed"], dhat, kp, kd)
-    zdot = eq.observer_rate(
-        obs, tau, r["Mw"], r["Cx"], r["CTy"], r["G"], r["E"], r["Ed"], dhat, kpo, kdo, L
-    )
-    direct = {"tau": tau, "dhat": dhat, "z_next": eq.euler(r["z"], zdot, dt) if obs else 0 * tau}
-    for name, value in direct.items():
-        mapped = sum(lin[name].coefficient(k, n) * x for k, x in rows.items())
-        np.testing.assert_allclose(mapped, value, rtol=1e-13, atol=1e-13)
-
-
-def test_linear_refuses_what_is_not_linear():
-    x = eq.Linear("E")
-    with pytest.raises(TypeError, match="not linear"):
-        x * x
-    with pytest.raises(TypeError, match="constant"):
-        x + 1.0
+def test_the_built_in_members_are_registered_by_their_names():
+    for member in BUILTINS:
+        resolve = (
+            dobc.members.resolve_law
+            if issubclass(member, dobc.Law)
+            else dobc.members.resolve_observer
+        )
+        assert resolve(member.name) is member
 
 
 # ---------------------------------------------------------- a user's plain-numpy law

@@ -149,7 +149,7 @@ def test_names_resolve_in_make_controller(arm):
     assert c.law_class is um.SlidingMode and c.state_size == 4
     assert_allclose(c.observer.gain, 2.0 * dobc.default_gains(arm, 1e-3)["observer_bandwidth"])
     c = make_controller("computed_torque", "user_members:Momentum", arm, 1e-3)
-    assert isinstance(c, dobc.ComputedTorqueController) and c.observer_kind == "custom"
+    assert isinstance(c, dobc.ComputedTorqueController) and c.observer_kind == "user_momentum"
     assert parse_pair("slotine_li") == ("slotine_li", "ndob")
     assert parse_pair("user_members:SlidingMode+none") == ("user_members:SlidingMode", "none")
     assert parse_pair("computed_torque") == ("computed_torque", "ndob")
@@ -299,8 +299,12 @@ def test_register(arm):
     clash.__module__ = "elsewhere"
     with pytest.raises(InvalidParameterError, match=r"already registered by user_members:Momentum"):
         members_law.register(clash)
-    with pytest.raises(InvalidParameterError, match=r"is a built-in controller's"):
+    with pytest.raises(
+        InvalidParameterError, match=r"already registered by dobc\.laws\.paper:Paper"
+    ):
         members_law.register(type("P", (dobc.Law,), {**vars(um.PDPlusLike), "name": "paper"}))
+    with pytest.raises(InvalidParameterError, match=r"is a built-in controller's"):
+        members_law.register(type("D", (dobc.Law,), {**vars(um.PDPlusLike), "name": "damped_dob"}))
     with pytest.raises(InvalidParameterError, match=r"takes a dobc\.Law or dobc\.ObserverLaw"):
         members_law.register(dobc.PDPlusController)
 
@@ -360,10 +364,15 @@ def test_without_observer_is_the_law_alone(arm, true_arm):
     assert np.array_equal(a.q, b.q) and not np.any(a.dhat)
 
 
-def test_the_built_in_names_are_reserved():
+def test_the_built_in_names_are_taken():
+    """Each controller name `dobc compare` knows is a built-in member law's, or reserved
+    (the damped DOB: the PD+ law with the decoupled paper observer)."""
     from dobc import compare
 
-    assert set(members_law._RESERVED_LAWS) == set(compare._CONTROLLERS)
+    laws = {name: members_law.resolve_law(name) for name in members_law.law_names()}
+    for name in compare._CONTROLLERS:
+        assert name in members_law._RESERVED_LAWS or laws[name].__module__.startswith("dobc.laws.")
+    assert set(members_law.observer_names()) >= {"paper", "paper_decoupled", "ndob"}
 
 
 def test_a_law_reading_dt_runs_sampled_and_says_why_not_continuous(arm, true_arm):

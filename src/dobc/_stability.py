@@ -36,15 +36,11 @@ from ._gain_models import (
     _observer_range,
     model_too_long,
 )
-from .controllers import (
-    ComputedTorqueController,
-    Controller,
-    DampedDOBController,
-    PaperDOBController,
-    PDPlusController,
-)
+from .controllers import Controller, _states_member, member_pair
 from .errors import InvalidParameterError
-from .observers import PaperObserver, _gains_text
+from .laws import ComputedTorque, Paper, PDPlus
+from .observers import NDOB, PaperAsPrinted, PaperDecoupled
+from .observers._base import _gains_text
 from .sensing import Sensing, non_ideal
 
 __all__ = ["DOBCStabilityWarning", "check_gains", "stability_warnings"]
@@ -152,20 +148,20 @@ def stability_warnings(
     unmodelled = _unmodelled(controller)
     if unmodelled is not None:  # its own loop linearised, rather than another law's analysis
         return _linearised_warnings(controller, unmodelled, dt, q, sens)
+    law = _law_of(controller)
+    gains = controller.member_law()[1]  # type: ignore[index]
+    is_ct, is_paper = law is ComputedTorque, law is Paper
 
     # the law's modes
     law_modes: tuple[np.ndarray, np.ndarray, float] | None = None
     undamped = False
-    if isinstance(controller, ComputedTorqueController):
-        w = np.sqrt(controller.kp)
-        law_modes = (w, controller.kd / (2.0 * w), float(np.max(controller.kd)))
-        undamped_joints = np.flatnonzero(controller.kd == 0)
-    elif isinstance(controller, (PaperDOBController, DampedDOBController, PDPlusController)):
-        kd = getattr(controller, "kd", np.zeros(robot.nv))
-        law_modes = _modes(controller.kp, kd, robot.mass_matrix(q))
-        undamped_joints = np.flatnonzero(kd == 0)
-    else:
-        undamped_joints = np.zeros(0, dtype=int)
+    kp, kd = gains["kp"], gains.get("kd", np.zeros(robot.nv))
+    if is_ct:
+        w = np.sqrt(kp)
+        law_modes = (w, kd / (2.0 * w), float(np.max(kd)))
+    else:  # paper (7), PD+
+        law_modes = _modes(kp, kd, robot.mass_matrix(q))
+    undamped_joints = np.flatnonzero(kd == 0)
 
     # (a)
     if law_modes is not None and undamped_joints.size:
@@ -173,18 +169,14 @@ def stability_warnings(
         undamped = undamped_joints.size == robot.nv
         which = (
             "the law has no damping term"
-            if isinstance(controller, PaperDOBController)
+            if is_paper
             else (
                 "K_d = 0 on every joint"
                 if undamped
                 else f"K_d = 0 on joints {[robot.joint_names[i] for i in undamped_joints]}"
             )
         )
-        dynamics = (
-            "Ë + K_p E = 0"
-            if isinstance(controller, ComputedTorqueController)
-            else "M_n Ë + C_n Ė + K_p E = −E_d"
-        )
+        dynamics = "Ë + K_p E = 0" if is_ct else "M_n Ë + C_n Ė + K_p E = −E_d"
         msg = (
             f"{name}: {which}: the error dynamics {dynamics} conserve energy there, so a"
             " sampled (ZOH) loop or any delay makes the tracking error grow, and an"
@@ -204,25 +196,20 @@ def stability_warnings(
                     f" {sens.loop_delay(dt) * 1e3:.3g} ms the mode of ω = {w[j]:.3g} rad/s"
                     f" grows like e^(σt), σ = {rate:.4g} 1/s (the exact delayed model, §15)"
                 )
-        fix = "DampedDOBController" if isinstance(controller, PaperDOBController) else "K_d > 0"
+        fix = "DampedDOBController" if is_paper else "K_d > 0"
         out.append(f"{msg}; add damping ({fix})")
 
     # (e)
-    if isinstance(controller, DampedDOBController) and isinstance(
-        controller.observer, PaperObserver
-    ):
-        obs = controller.observer
-        if not (
-            np.allclose(obs.kp, controller.kp)
-            and np.allclose(obs.kd, controller.kd)
-            and obs.decouple
-        ):
+    obs_pair = controller.observer.member_law() if controller.observer is not None else None
+    if law is PDPlus and obs_pair is not None and obs_pair[0] in _PAPER_OBSERVERS:
+        og, decoupled = obs_pair[1], obs_pair[0] is PaperDecoupled
+        if not (np.allclose(og["kp"], kp) and np.allclose(og["kd"], kd) and decoupled):
             out.append(
-                f"{name}: its PaperObserver does not match the law (observer K_p = {obs.kp},"
-                f" K_d = {obs.kd}, decouple = {obs.decouple}; law K_p = {controller.kp},"
-                f" K_d = {controller.kd}): d̂ learns the difference times E and Ė (the"
-                " damping is cancelled below the observer bandwidth) and, undecoupled,"
-                " β C_nᵀ Ė; build it with kp, kd of the law and decouple=True"
+                f"{name}: its paper observer does not match the law (observer K_p = {og['kp']},"
+                f" K_d = {og['kd']}, decouple = {decoupled}; law K_p = {kp}, K_d = {kd}): d̂"
+                " learns the difference times E and Ė (the damping is cancelled below the"
+                " observer bandwidth) and, undecoupled, β C_nᵀ Ė; build it with kp, kd of the"
+                " law and decouple=True"
             )
 
     # (f)
@@ -270,9 +257,7 @@ def stability_warnings(
 
     # (c)
     if gmax * dt >= VELOCITY_POLE_LIMIT:
-        what = (
-            "K_d·dt" if isinstance(controller, ComputedTorqueController) else "λ_max(M_n⁻¹K_d)·dt"
-        )
+        what = "K_d·dt" if is_ct else "λ_max(M_n⁻¹K_d)·dt"
         out.append(
             f"{name}: velocity-loop gain {what} = {gmax * dt:.3g} ≥ {VELOCITY_POLE_LIMIT:g}:"
             " the sampled velocity loop v ← (I − dt M_n⁻¹K_d) v has a pole ≤ 0 (it"
@@ -342,19 +327,34 @@ def _linearised_warnings(
     return out
 
 
-def _unmodelled(controller: Controller) -> str | None:
-    """What the closed-form checks below cannot judge in ``controller`` (a law or
-    observer other than the built-ins they model: they read the built-ins' gains and
-    error dynamics), or None."""
-    from . import _step
-    from .members.controller import MemberController
+#: The pairs the closed forms model: a law, and the observers modelled beside it.
+_PAPER_OBSERVERS = (PaperAsPrinted, PaperDecoupled)
+_MODELLED = {
+    Paper: (None, NDOB, *_PAPER_OBSERVERS),
+    PDPlus: (None, NDOB, *_PAPER_OBSERVERS),
+    ComputedTorque: (None, NDOB),
+}
 
-    if isinstance(controller, MemberController):
-        return f"the law {controller.law_class.__name__} ({controller.name!r})"
-    if _step.law_code(controller) is None:
-        return f"{type(controller).__name__}'s own law"
-    if controller.observer is not None and _step.observer_code(controller.observer) is None:
+
+def _law_of(controller: Controller) -> type | None:
+    pair = member_pair(controller)
+    return None if pair is None else pair[0]
+
+
+def _unmodelled(controller: Controller) -> str | None:
+    """What the closed-form checks below cannot judge in ``controller`` (a pair other
+    than the built-in laws with the observers they model: they read those laws' gains
+    and error dynamics), or None."""
+    pair = member_pair(controller)
+    if pair is None:
+        if controller.observer is None or not _states_member(controller, Controller, ("law",)):
+            return f"{type(controller).__name__}'s own law"
         return f"the observer {type(controller.observer).__name__}"
+    law, obs = pair
+    if law not in _MODELLED:
+        return f"the law {law.__name__} ({law.name!r})"
+    if obs not in _MODELLED[law]:
+        return f"the observer {obs.__name__} ({obs.name!r}) beside the law {law.name!r}"
     return None
 
 
@@ -369,7 +369,7 @@ def _worst_mode(
     (and the observer's least and largest L; per joint for computed torque), and the
     mode's index."""
     w, zeta, _ = law_modes
-    per_joint = isinstance(controller, ComputedTorqueController) and controller.observer is not None
+    per_joint = _law_of(controller) is ComputedTorque and controller.observer is not None
     rates = []
     for j in range(w.size):
         Ls = [float(controller.observer.gain[j])] if per_joint else _observer_range(controller)

@@ -34,7 +34,6 @@ from . import _validation as check
 from . import equations as eq
 from ._crba import _crba_in_data
 from .errors import InvalidParameterError
-from .observers import Observer, PaperObserver, TorqueNDOB
 
 if TYPE_CHECKING:
     from .controllers import Controller
@@ -489,46 +488,19 @@ def generic_step(ctrl: Controller) -> Step:
 
 # ------------------------------------------------------------------ which step
 def build(ctrl: Controller) -> Step:
-    from .members.controller import MemberController
+    """The member step of the pair ``ctrl`` runs (`dobc.controllers.member_pair`), or
+    the generic step of a law or observer of its own."""
+    from .controllers import member_pair
 
-    if isinstance(ctrl, MemberController):
-        from .members.compile import member_step
-
-        return member_step(ctrl)
-    law = law_code(ctrl)
-    obs = observer_code(ctrl.observer)
-    if law is None or obs is None or (law == eq.CT and obs == eq.PAPER_OBSERVER):
+    if member_pair(ctrl) is None:
         return generic_step(ctrl)
-    return fast_step(ctrl, law, obs)
+    from .members.compile import member_step
+
+    return member_step(ctrl)
 
 
 def same_kind(ctrl: Controller, step: Step) -> bool:
     """Whether ``step`` is still the kind of step ``ctrl`` takes (a reset re-arms it)."""
-    from .members.controller import MemberController
+    from .controllers import member_pair
 
-    if isinstance(ctrl, MemberController):
-        return True
-    return (law_code(ctrl) is not None) == step.fast
-
-
-def law_code(ctrl: Controller) -> int | None:
-    """The `dobc.equations` law of ``ctrl``: the ``LAW`` of the class that defines the
-    `law` it runs (None if that class states none: a subclass with its own `law`)."""
-    for cls in type(ctrl).__mro__:
-        if "law" in cls.__dict__:
-            return cls.__dict__.get("LAW")
-    return None
-
-
-def observer_code(obs: Observer | None) -> int | None:
-    """The `dobc.equations` observer of ``obs`` (None: one with methods of its own)."""
-    if obs is None:
-        return eq.NO_OBSERVER
-    cls = type(obs)
-    if any(getattr(cls, m) is not getattr(Observer, m) for m in ("p", "estimate", "initial_state")):
-        return None
-    if cls.derivative is TorqueNDOB.derivative:
-        return eq.NDOB
-    if cls.derivative is PaperObserver.derivative:
-        return eq.PAPER_OBSERVER
-    return None
+    return (member_pair(ctrl) is not None) == step.fast

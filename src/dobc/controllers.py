@@ -20,11 +20,13 @@ import numpy as np
 
 from . import _step
 from . import _validation as check
-from . import equations as eq
 from ._dynamics import NominalDynamics
 from ._step import StepOutput
 from .errors import InvalidParameterError
-from .observers import Observer, PaperObserver, TorqueNDOB, _build_observer, _gains_text
+from .laws import ComputedTorque, Paper, PDPlus
+from .members import _vectors as vec
+from .observers import MemberObserver, Observer, PaperObserver, TorqueNDOB, _build_observer
+from .observers._base import _gains_text
 
 if TYPE_CHECKING:
     from .robot import RobotModel
@@ -141,13 +143,16 @@ class Controller(ABC):
     @property
     def observer_kind(self) -> str:
         """Which observer d̂ comes from: ``"none"``, ``"paper"`` (`PaperObserver`),
-        ``"ndob"`` (`TorqueNDOB`) or ``"custom"`` (any other `Observer` subclass)."""
+        ``"ndob"`` (`TorqueNDOB`), a member observer's name, or ``"custom"`` (any other
+        `Observer` subclass)."""
         if self.observer is None:
             return "none"
         if isinstance(self.observer, PaperObserver):
             return "paper"
         if isinstance(self.observer, TorqueNDOB):
             return "ndob"
+        if isinstance(self.observer, MemberObserver):
+            return self.observer.member.name
         return "custom"
 
     @property
@@ -252,6 +257,10 @@ class Controller(ABC):
             return np.zeros(0)
         dyn = self._dyn.update(q, v)
         E = dyn.difference(q, q_d)
+        pair = self.member_law() if member_pair(self) is not None else None
+        if pair is not None:  # a member observer reads the law's own products M_n w, C_n x
+            env = vec.law_products(*pair, vec.env_at(dyn, v, v_d, a_d, E, v_d - v))
+            return self.observer.rate_env(env, x, tau)  # type: ignore[union-attr]
         return self.observer.derivative(dyn, v, v_d, a_d, E, v_d - v, x, tau)
 
     # ------------------------------------------------------ real-loop API
@@ -341,6 +350,53 @@ class Controller(ABC):
         """d̂ from the state held between `step` calls, at the measured (q, v)."""
         q, v = check.vector(q, self.nq, "q"), check.vector(v, self.nv, "v")
         return self._estimate(q, v, self._kernel.z)
+
+
+def _first_owner(cls: type, name: str) -> type | None:
+    return next((c for c in cls.__mro__ if name in c.__dict__), None)
+
+
+def _states_member(obj: object, base: type, methods: tuple[str, ...]) -> bool:
+    """Whether ``obj``'s `member_law` is what runs it: stated below ``base``, and none of
+    ``methods`` redefined by a subclass below the class that states it."""
+    mro = type(obj).__mro__
+    owner = _first_owner(type(obj), "member_law")
+    if owner is None or owner is base:
+        return False
+    return all(mro.index(owner) <= mro.index(_first_owner(type(obj), m)) for m in methods)
+
+
+#: What an observer's member functions are, on vectors and in the step.
+_OBSERVER_METHODS = ("estimate", "derivative", "initial_state", "estimate_env", "rate_env")
+
+
+def member_pair(ctrl: Controller) -> tuple[type, type | None] | None:
+    """The member law and observer (None: without one) that ``ctrl``'s step runs, or
+    None if either is its own — a subclass that overrides `Controller.law` below the
+    class stating its `Controller.member_law`, or an `Observer` of its own — which the
+    generic step runs."""
+    if not _states_member(ctrl, Controller, ("law",)):
+        return None
+    law = ctrl.member_law()
+    if law is None:
+        return None
+    obs = ctrl.observer
+    if obs is None:
+        return law[0], None
+    if not _states_member(obs, Observer, _OBSERVER_METHODS):
+        return None
+    pair = obs.member_law()
+    return None if pair is None else (law[0], pair[0])
+
+
+def _member_torque(ctrl: Controller, dyn: NominalDynamics, v, v_d, a_d, E, Edot) -> np.ndarray:
+    """τ without d̂ of the member law ``ctrl`` runs (`Controller.member_law`), on vectors."""
+    pair = ctrl.member_law()
+    assert pair is not None
+    law, gains = pair
+    return vec.law_torque(
+        law, vec.law_products(law, gains, vec.env_at(dyn, v, v_d, a_d, E, Edot)), 0.0
+    )
 
 
 def _check_robot(robot: object, who: str) -> None:
@@ -433,10 +489,11 @@ class PaperDOBController(Controller):
         """β = ψ / (μ (μ + 1)) per joint [1/s]."""
         return self.beta.copy()
 
-    LAW = eq.PAPER
+    def member_law(self) -> tuple[type, dict[str, np.ndarray]]:
+        return Paper, {"kp": self.kp}  # paper (7)
 
     def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
-        return eq.paper_torque(dyn.M @ a_d, dyn.C @ v_d, dyn.G, E, 0.0, self.kp)  # paper (7)
+        return _member_torque(self, dyn, v, v_d, a_d, E, Edot)
 
 
 # ------------------------------------------------------------------ beyond the paper
@@ -502,11 +559,11 @@ class DampedDOBController(Controller):
         )
         super().__init__(robot, obs, torque_limit=torque_limit)
 
-    LAW = eq.PD
+    def member_law(self) -> tuple[type, dict[str, np.ndarray]]:
+        return PDPlus, {"kp": self.kp, "kd": self.kd}  # paper (7) plus K_d Ė (§7)
 
     def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
-        # paper (7) plus K_d Ė (docs/equations.md §7)
-        return eq.pd_plus_torque(dyn.M @ a_d, dyn.C @ v_d, dyn.G, E, Edot, 0.0, self.kp, self.kd)
+        return _member_torque(self, dyn, v, v_d, a_d, E, Edot)
 
 
 class _PDWithObserver(Controller):
@@ -561,11 +618,11 @@ class ComputedTorqueController(_PDWithObserver):
 
     name = "computed_torque"
 
-    LAW = eq.CT
+    def member_law(self) -> tuple[type, dict[str, np.ndarray]]:
+        return ComputedTorque, {"kp": self.kp, "kd": self.kd}
 
     def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
-        u = eq.computed_torque_acceleration(a_d, E, Edot, self.kp, self.kd)
-        return eq.computed_torque(dyn.M @ u, dyn.C @ v, dyn.G, 0.0)
+        return _member_torque(self, dyn, v, v_d, a_d, E, Edot)
 
 
 class PDPlusController(_PDWithObserver):
@@ -597,7 +654,8 @@ class PDPlusController(_PDWithObserver):
 
     name = "pd_plus"
 
-    LAW = eq.PD
+    def member_law(self) -> tuple[type, dict[str, np.ndarray]]:
+        return PDPlus, {"kp": self.kp, "kd": self.kd}
 
     def law(self, dyn, v, v_d, a_d, E, Edot):  # type: ignore[override]
-        return eq.pd_plus_torque(dyn.M @ a_d, dyn.C @ v_d, dyn.G, E, Edot, 0.0, self.kp, self.kd)
+        return _member_torque(self, dyn, v, v_d, a_d, E, Edot)

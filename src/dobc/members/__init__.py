@@ -1,14 +1,14 @@
 """The open core: laws and observers as classes of per-joint equations (`Law`,
 `ObserverLaw`), registered by name (`register`), compiled into one controller step
 (`dobc.members.compile`), and run by `dobc.simulate`, `dobc.compare`, `dobc.sweep` and
-the CLI like the built-ins. docs/extending.md is the guide; `dobc.members.slotine_li`
-and `dobc.members.ndob` are worked members.
+the CLI. The built-ins are written this way (`dobc.laws`, `dobc.observers`);
+docs/extending.md is the guide.
 """
 
 from __future__ import annotations
 
-from . import ndob, slotine_li  # noqa: F401  (the built-in members, registered on import)
-from .controller import MemberController, MemberObserver
+from typing import Any
+
 from .law import (
     PRODUCTS,
     VOCABULARY,
@@ -34,3 +34,16 @@ __all__ = [
     "resolve_law",
     "resolve_observer",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    # (imported when first asked for: the controllers import this package's `law`)
+    if name == "MemberController":
+        from .controller import MemberController
+
+        return MemberController
+    if name == "MemberObserver":
+        from ..observers import MemberObserver
+
+        return MemberObserver
+    raise AttributeError(f"module 'dobc.members' has no attribute {name!r}")

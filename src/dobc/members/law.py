@@ -305,9 +305,10 @@ def register(member: type) -> type:
     return member
 
 
-#: Names of the built-in controllers that are not (yet) members (`dobc.compare`'s).
-_RESERVED_LAWS = ("paper", "damped_dob", "computed_torque", "pd_plus")
-_RESERVED_OBSERVERS = ("paper", "none")
+#: Names `dobc.compare` gives to what is not a member: the damped DOB (the PD+ law with
+#: the decoupled paper observer) and no observer.
+_RESERVED_LAWS = ("damped_dob",)
+_RESERVED_OBSERVERS = ("none",)
 
 
 def _path(cls: type) -> str:
@@ -332,7 +333,13 @@ def _import(spec: str, base: type, what: str) -> type:
     return obj
 
 
+def _builtins() -> None:
+    """Register the built-in members (`dobc.laws`, `dobc.observers`) if not yet."""
+    from .. import laws, observers  # noqa: F401
+
+
 def _resolve(name: object, table: dict, base: type, what: str) -> Any:
+    _builtins()
     if isinstance(name, str) and ":" in name:
         return _import(name, base, what)
     if isinstance(name, str) and name in table:
@@ -355,12 +362,14 @@ def resolve_observer(name: str) -> type[ObserverLaw]:
 
 
 def law_names() -> list[str]:
-    """The registered laws' names (the built-in controllers' besides)."""
+    """The registered laws' names, the built-ins' first."""
+    _builtins()
     return list(_LAWS)
 
 
 def observer_names() -> list[str]:
-    """The registered observers' names."""
+    """The registered observers' names, the built-ins' first."""
+    _builtins()
     return list(_OBSERVERS)
 
 
@@ -392,4 +401,5 @@ def is_member_name(name: object, kind: str) -> bool:
     path (not checked here)."""
     if not isinstance(name, str):
         return False
+    _builtins()
     return ":" in name or name in (_LAWS if kind == "law" else _OBSERVERS)
