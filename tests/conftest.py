@@ -8,6 +8,8 @@ any arm take the parametrised ``robot`` fixture: the two-link arm (closed forms)
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import pytest
 
@@ -45,6 +47,23 @@ def random_state(
 ) -> tuple[np.ndarray, np.ndarray]:
     """A configuration within the limits and a velocity uniform in ±``speed`` [rad/s]."""
     return robot.random_configuration(rng), rng.uniform(-speed, speed, robot.nv)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _kernel_cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """The compiled members' cache on disk (``DOBC_CACHE_DIR``,
+    `dobc.members._kernel_cache`) in a directory of this session's, unless one is set:
+    the tests write nowhere else, and the subprocesses they start inherit it."""
+    import os
+
+    if os.environ.get("DOBC_CACHE_DIR", "").strip():
+        yield
+        return
+    os.environ["DOBC_CACHE_DIR"] = str(tmp_path_factory.mktemp("dobc_cache"))
+    try:
+        yield
+    finally:
+        os.environ.pop("DOBC_CACHE_DIR", None)
 
 
 @pytest.fixture(scope="session")

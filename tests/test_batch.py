@@ -33,7 +33,7 @@ FIELDS = ("t", "q", "v", "q_d", "v_d", "E", "tau", "d", "dhat")
 
 
 def _need_lockstep():
-    if _jit.lanes() is None or not _lanes.batch_supported():
+    if _jit.stage() is None or not _lanes.batch_supported():
         pytest.skip("the lockstep needs numba and Pinocchio's abaInParallel")
 
 

@@ -61,7 +61,7 @@ def test_bench_on_two_link_gives_the_schema_and_a_table():
         lk = res.lockstep
         assert lk["runs"] == 4 and _positive(lk["lockstep_us"]) and _positive(lk["aba_parallel_us"])
         assert "Many runs in lockstep" in table and "| two_link | 2 | 4 |" in table
-    if _jit.kernel() is not None:  # the compiled steps, and the numpy ones beside them
+    if _jit.enabled():  # the compiled steps, and the numpy ones beside them
         assert res.backend == "numba" and "numba arithmetic" in table
         assert list(res.numpy_controller_step_us) == CONTROLLER_KEYS
         assert all(_positive(t) for t in res.numpy_controller_step_us.values())

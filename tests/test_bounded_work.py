@@ -182,7 +182,7 @@ def test_a_batch_within_the_limits_starts_its_work_quickly(arm, monkeypatch, bac
     period within 5 s; and its preparation linear in the runs (2·10⁵ runs cost less than
     40× what 10⁴ runs cost, 20× the runs: the quadratic preparation cost 400×)."""
     monkeypatch.setenv(_jit.ENV, backend)
-    if backend == "auto" and (_jit.lanes() is None or not _lanes.batch_supported()):
+    if backend == "auto" and (_jit.stage() is None or not _lanes.batch_supported()):
         pytest.skip("the lockstep needs numba and Pinocchio's abaInParallel")
     ctrl = dobc.default_controller(arm, 2e-3)
     assert (ctrl._kernel.lane is None) == (backend == "numpy")
@@ -216,7 +216,7 @@ def _runs(robot):
 def test_batches_of_lanes_give_the_results_of_one(arm, monkeypatch, sensing):
     """Seven runs in batches of three lanes: each Result is its run alone's, bit for bit
     (the lanes do not interact), and each controller's own state is left as it was."""
-    if _jit.lanes() is None or not _lanes.batch_supported():
+    if _jit.stage() is None or not _lanes.batch_supported():
         pytest.skip("the lockstep needs numba and Pinocchio's abaInParallel")
     ctrls, q0 = _runs(arm)
     ref = exercising_reference(arm)
@@ -238,7 +238,7 @@ def test_batches_of_lanes_give_the_results_of_one(arm, monkeypatch, sensing):
 
 def test_a_batch_emits_each_warning_once(arm):
     """The same undamped controller in 2500 runs (three batches): its warning once."""
-    if _jit.lanes() is None or not _lanes.batch_supported():
+    if _jit.stage() is None or not _lanes.batch_supported():
         pytest.skip("the lockstep needs numba and Pinocchio's abaInParallel")
     ctrl = dobc.PaperDOBController.from_bandwidth(arm, 50.0, 8.0)
     with warnings.catch_warnings(record=True) as caught:

@@ -25,6 +25,8 @@ from dobc.controllers import (
     PDPlusController,
 )
 from dobc.gains import DOBCStabilityWarning, joint_space_gains
+from dobc.members import _numpy_step
+from dobc.members import compile as member_compile
 from dobc.observers import PaperObserver
 from dobc.simulate import Simulator
 
@@ -77,21 +79,21 @@ def _close(a, b, scale=None):
 
 
 def _need_numba() -> None:
-    if _jit.kernel() is None:
+    if not _jit.enabled():
         pytest.skip("numba is not installed (the `fast` extra) or DOBC_BACKEND=numpy")
 
 
 @pytest.fixture(params=["blocks", "scalar", "jit"])
 def combine(request, monkeypatch):
     """Every way the step forms its outputs: the numpy map as blocks of per-joint
-    diagonals, or (as above `_BLOCKS_MAX_NV` joints) the scalar form where it applies; or
-    the compiled `dobc.equations.step_kernel`."""
+    diagonals, or (as above `BLOCKS_MAX_NV` joints) the scalar form where it applies; or
+    the pair's compiled step."""
     if request.param == "jit":
         _need_numba()
     else:
         monkeypatch.setenv(_jit.ENV, "numpy")
     if request.param == "scalar":
-        monkeypatch.setattr(dobc._step, "_BLOCKS_MAX_NV", 0)
+        monkeypatch.setattr(_numpy_step, "BLOCKS_MAX_NV", 0)
     return request.param
 
 
@@ -137,14 +139,21 @@ def test_the_compiled_step_takes_any_float64_vector_and_equals_numpy(panda, limi
     (no fallback to numpy), and its τ, d̂, E, G_n, next state and saturation flags agree
     with the numpy step's to 1e-12 of their size."""
     _need_numba()
-    compiled, verdicts = _jit.kernel(), []
+    verdicts = []
+    compiled_kernel = member_compile.compiled_kernel
 
-    def spy(*args):
-        verdicts.append(compiled(*args))
-        return verdicts[-1]
+    def spying(law, obs):
+        compiled = compiled_kernel(law, obs)
 
-    monkeypatch.setitem(_jit._cache, "step", spy)
+        def spy(*args):
+            verdicts.append(compiled(*args))
+            return verdicts[-1]
+
+        return spy
+
+    monkeypatch.setattr(member_compile, "compiled_kernel", spying)
     jitted = _controllers(panda, limit)
+    monkeypatch.setattr(member_compile, "compiled_kernel", compiled_kernel)
     monkeypatch.setenv(_jit.ENV, "numpy")
     plain = _controllers(panda, limit)
     fields = ("tau", "dhat", "E", "G", "Ma", "Cv")
@@ -197,7 +206,7 @@ def test_an_unknown_dobc_backend_is_refused_with_the_known_ones(two_link, monkey
 
 
 def test_dobc_backend_numba_without_numba_is_an_error(two_link, monkeypatch):
-    monkeypatch.setattr(_jit, "_cache", {"step": None})  # as if numba did not import
+    monkeypatch.setattr(_jit, "_cache", {"stage": None})  # as if numba did not import
     monkeypatch.setenv(_jit.ENV, "numba")
     with pytest.raises(dobc.InvalidParameterError, match=r"DOBC_BACKEND=numba needs numba"):
         compare.make_controller("pd_plus", "ndob", two_link)
@@ -213,7 +222,7 @@ def test_a_numba_that_cannot_compile_leaves_the_numpy_step(two_link, monkeypatch
 
     monkeypatch.setattr(numba, "njit", broken)
     monkeypatch.setattr(_jit, "_cache", {})
-    with pytest.warns(RuntimeWarning, match=r"could not compile step_kernel \(no LLVM here\)"):
+    with pytest.warns(RuntimeWarning, match=r"could not compile stage_kernel \(no LLVM here\)"):
         ctrl = compare.make_controller("pd_plus", "ndob", two_link)
     assert ctrl.backend == "numpy"
     q, v, q_d, v_d, a_d, _ = _point(two_link, 0)

@@ -28,7 +28,7 @@ LOCKSTEP_RUNS = 40
 
 def available() -> bool:
     """Whether the lockstep runs here (numba, Pinocchio's abaInParallel)."""
-    return _jit.lanes() is not None and _lanes.batch_supported()
+    return _jit.stage() is not None and _lanes.batch_supported()
 
 
 def figures(

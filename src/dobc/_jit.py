@@ -1,19 +1,16 @@
 """The backend of the hot paths: numba if it imports (optional), else numpy.
 
-With numba installed (``pip install "dobc[fast]"``), `Controller.step` of the laws and
-observers of `dobc.controllers` calls Pinocchio for M_n, C_n, G_n and then one compiled
-function, `dobc.equations.step_kernel`, for everything after: E, Ė, the four
-matrix-vector products, d̂, τ, ż, z⁺, saturation and a finiteness verdict. numba
-compiles that function with the equations of `dobc.equations` it calls (each made
-callable from compiled code by ``register_jitable``): the compiled step and the
-equations are the same lines. Without numba (or with ``DOBC_BACKEND=numpy``) the step
-is the numpy one of `dobc._step`: the same equations, traced once into one matrix.
+With numba installed (``pip install "dobc[fast]"``), every controller step whose law and
+observer are members — the built-ins and a user's — is one compiled function generated
+for the pair (`dobc.members.compile`), and a lockstep batch's lanes run its compiled
+program (`dobc.members.lanes`). `enabled` says whether that is so for a controller built
+now (``DOBC_BACKEND``); without numba (or with ``DOBC_BACKEND=numpy``) the same member
+functions run on numpy vectors.
 
-`friction_kernel` does the same for `dobc.plant.Plant.stage_acceleration`: the friction
-law (and the stick torque it balances) of each RK4 stage, between Pinocchio's
-``nonLinearEffects`` and ``aba``. `stage_kernel` is a sampled run's RK4 stage — the stage
-state and that friction — for one lane or many (`dobc._lanes`, `dobc.simulate_many`);
-`lanes` gives it with the lockstep's kernels of `dobc.equations`.
+`friction_kernel` is `dobc.plant.Plant.stage_acceleration`'s friction law (and the stick
+torque it balances) of each RK4 stage, between Pinocchio's ``nonLinearEffects`` and
+``aba``. `stage_kernel` is a sampled run's RK4 stage — the stage state and that
+friction — for one lane or many (`dobc._lanes`, `dobc.simulate_many`).
 
 Each kernel is compiled for one signature (float64 vectors of any layout, read-only or
 not; M_n, C_n as Pinocchio's column-major views), so it never compiles again at run
@@ -37,7 +34,7 @@ from . import equations
 ENV = "DOBC_BACKEND"
 BACKENDS = ("auto", "numba", "numpy")
 
-#: ``step_kernel``'s and ``friction_kernel``'s verdicts.
+#: The compiled steps' and ``friction_kernel``'s verdicts.
 OK, NOT_FINITE, BAD_SHAPE = equations.OK, equations.NOT_FINITE, equations.BAD_SHAPE
 
 
@@ -181,37 +178,21 @@ def backend() -> str:
 
 
 def enabled() -> bool:
-    """Whether controllers built now get the compiled step."""
-    return kernel() is not None
-
-
-def kernel() -> Callable[..., int] | None:
-    """`step_kernel` compiled (loaded from numba's cache after the first time), or None
-    for the numpy path.
-
-    ``DOBC_BACKEND`` is read at every call: a controller built after it changes
-    follows it. ``"numba"`` without a working numba is an error; ``"auto"`` then warns
-    (if numba is there but cannot compile) and takes numpy.
-    """
-    return _get("step")
+    """Whether controllers built now get compiled steps (numba, `DOBC_BACKEND`: read at
+    every call, so a controller built after it changes follows it; ``"numba"`` without a
+    working numba is an error, ``"auto"`` then warns if numba is there but cannot
+    compile, and takes numpy)."""
+    return _get("stage") is not None
 
 
 def friction() -> Callable[..., int] | None:
-    """`friction_kernel` compiled, or None (as `kernel`)."""
+    """`friction_kernel` compiled, or None for the numpy path."""
     return _get("friction")
 
 
-def products() -> Callable[..., int] | None:
-    """`dobc.equations.products_kernel` compiled, or None (as `kernel`)."""
-    return _get("products")
-
-
-def lanes() -> dict[str, Callable[..., int]] | None:
-    """The compiled kernels of lockstep runs (`stage_kernel`, and `dobc.equations`'
-    `lockstep_kernel`, `actuate_kernel`, `record_kernel`) by name, or None (as
-    `kernel`)."""
-    out = {name: _get(name) for name in ("stage", "lockstep", "actuate", "record")}
-    return None if any(f is None for f in out.values()) else out  # type: ignore[return-value]
+def stage() -> Callable[..., int] | None:
+    """`stage_kernel` compiled (the RK4 stage of lockstep runs, `dobc._lanes`), or None."""
+    return _get("stage")
 
 
 def _get(name: str) -> Callable[..., int] | None:
@@ -251,48 +232,18 @@ def _compile(name: str, *, required: bool = False) -> Callable[..., int] | None:
     f8, i8 = types.float64, types.int64
     vec = types.Array(f8, 1, "A", readonly=True)
     mat = types.Array(f8, 2, "A", readonly=True)
-    table, out = types.Array(f8, 2, "C"), types.Array(f8, 1, "C")
-    flags = types.Array(i8, 1, "C", readonly=True)
-    lanes2, lanes3 = types.Array(f8, 2, "C"), types.Array(f8, 3, "C")
+    out = types.Array(f8, 1, "C")
+    lanes3 = types.Array(f8, 3, "C")
     ints = types.Array(i8, 1, "C")
-    jitable = (*equations.FUNCTIONS, equations.law_torque, equations.observer_rate)
-    if name in ("lockstep", "record", "products"):  # the lockstep's: one lane, one step
-        jitable += (equations.step_kernel, equations.products_kernel)
-        _lane_matrix_overload()
-    if name in ("friction", "stage"):
-        jitable = (friction_joint,)
-    for f in jitable:
-        if f not in _registered:  # each once a process: its overload for compiled code
-            register_jitable(f)
-            _registered.add(f)
-    if name == "step":
-        sig = i8(vec, vec, vec, vec, vec, mat, mat, vec, table, mat, flags)
-        fn = equations.step_kernel
-    elif name == "friction":
+    if friction_joint not in _registered:  # once a process: its overload for compiled code
+        register_jitable(friction_joint)
+        _registered.add(friction_joint)
+    if name == "friction":
         sig = i8(vec, vec, vec, vec, mat, f8, i8, out)
         fn = friction_kernel
-    elif name == "stage":
+    else:  # "stage"
         sig = i8(i8, lanes3, lanes3, vec, mat, vec, ints, i8)
         fn = stage_kernel
-    elif name == "products":
-        sig = i8(mat, mat, vec, vec, table)
-        fn = equations.products_kernel
-    elif name == "lockstep":
-        iflags = types.Array(i8, 2, "C", readonly=True)
-        addresses = types.Array(types.intp, 2, "C", readonly=True)
-        sig = i8(i8, ints, lanes3, lanes3, lanes3, lanes3, lanes3, addresses, lanes3, lanes3,
-                 iflags, ints, f8, ints)  # fmt: skip
-        fn = equations.lockstep_kernel
-    elif name == "actuate":
-        iflags = types.Array(i8, 2, "C", readonly=True)
-        sat = types.Array(types.boolean, 2, "C")
-        sig = i8(lanes3, iflags, lanes2, vec, types.boolean, ints, lanes2, sat)
-        fn = equations.actuate_kernel
-    else:  # "record"
-        addresses = types.Array(types.intp, 2, "C", readonly=True)
-        sat2, sat3 = types.Array(types.boolean, 2, "C"), types.Array(types.boolean, 3, "C")
-        sig = i8(i8, ints, lanes3, lanes2, addresses, lanes3, lanes3, lanes3, sat2, sat3)
-        fn = equations.record_kernel
     try:
         return numba.njit(sig, cache=True, nogil=True, error_model="numpy")(fn)
     except Exception as exc:  # a numba that cannot compile here: the numpy path still can

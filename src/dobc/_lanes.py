@@ -25,7 +25,7 @@ def supported(plant: Plant) -> bool:
     """Whether `Lanes` integrates ``plant`` (numba installed, nq = nv, a friction the
     kernels compute, a Pinocchio with the world-convention ABA)."""
     return (
-        _jit.lanes() is not None
+        _jit.stage() is not None
         and plant.nq == plant.nv
         and bool(ABA_WORLD)
         and plant.friction_parameters() is not None
@@ -62,7 +62,7 @@ class Lanes:
         self._zero = np.zeros(n)
         self._t_ext: float | None = None
         self._w_ext = self._zero
-        self._kernel = _jit.lanes()["stage"]  # type: ignore[index]
+        self._kernel = _jit.stage()
         self._pool = pin.ModelPool(plant.model, 1) if batch_supported() and N > 1 else None
         self._alloc(N)
         self.S[:, 0], self.S[:, 1] = q0, v0

@@ -6,8 +6,8 @@ and the Python around each. In lockstep, every run ("lane") of the batch is at t
 period: the plant's RK4 stages are one ABA call for every lane
 (``pinocchio.abaInParallel``) and one compiled call (`dobc._lanes`), the controllers'
 equations one compiled call (the lanes' program, `dobc.members.lanes`: each lane the
-compiled step its controller runs alone — `dobc.equations.step_kernel` for the
-built-ins, a member pair's generated one), the record one more; only M_n, C_n, G_n
+compiled step its controller runs alone, generated for its law and observer pair), the
+record one more; only M_n, C_n, G_n
 stay a Pinocchio call per lane. A run that diverges leaves the batch at its own
 period; the others go on. The runs through one non-ideal `dobc.Sensing` and one
 program are one batch (`dobc._sensing_lanes`: every lane's measurement and drive in
@@ -342,7 +342,7 @@ class _Lockstep:
         self.VD = np.ascontiguousarray(np.stack([s._vd for s in uniq]))
         self.AD = np.ascontiguousarray(np.stack([s._ad for s in uniq]))
         self.first_bad = np.array([s._first_bad for s in self.sims])
-        self.Ts, self.Ps, self.Fs, self.Ldt = (np.stack(x) for x in zip(*tables, strict=True))
+        self.Ts, self.Ps, self.Fs = (np.stack(x) for x in zip(*tables, strict=True))
         self.has_obs = np.array([c.observer is not None for c in ctrls])
         q0 = np.stack([p[3] for p in preps])
         v0 = np.stack([p[4] for p in preps])
@@ -403,7 +403,7 @@ class _Lockstep:
             self.sims[int(self.ids[j])]._stop(rows, why)
         gone = set(lanes)
         keep = np.array([j for j in range(len(self.ids)) if j not in gone], dtype=int)
-        for name in ("status", "flag", "sat", "ids", "lane_ref", "Ts", "Ps", "Fs", "Ldt"):
+        for name in ("status", "flag", "sat", "ids", "lane_ref", "Ts", "Ps", "Fs"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
         self.lanes.keep(keep)
         if self.sens is not None:
@@ -444,8 +444,7 @@ class _Lockstep:
             # the plant's limit here without a sensing (the observer told, as alone);
             # with one, after it (a real drive's clipping is not reported)
             clip_now = has_limit and sens is None
-            actuate(Ts, self.Ps, self.Fs, self.Ldt, self.MCG, limit, clip_now, status, L.tau,
-                    self.sat)  # fmt: skip
+            actuate(Ts, self.Ps, self.Fs, self.MCG, limit, clip_now, status, L.tau, self.sat)
             finite = {}
             for j in flag[:flagged].tolist():  # not finite: as the run alone, its controller
                 if status[j] != eq.OK:

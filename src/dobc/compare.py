@@ -205,10 +205,12 @@ def _member_controller(
     from .gains import observer_gains
     from .members import MemberObserver, resolve_law, resolve_observer
 
-    if observer == "paper":
+    if observer in ("paper", "paper_decoupled"):
         raise InvalidParameterError(
-            f"{name} cannot use the paper's observer: its ż (paper (8)) assumes the paper's"
-            " law; use observer 'ndob' (it needs only the applied torque) or another"
+            f"{name} cannot use the paper's observer here: its ż (paper (8)) assumes the"
+            " paper's law or PD+ with the gains it was built for (compare pairs it as"
+            " paper+paper and damped_dob+paper); use observer 'ndob' (it needs only the"
+            " applied torque) or another"
         )
     if name == "paper":
         raise UnknownNameError(

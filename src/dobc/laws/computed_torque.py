@@ -6,7 +6,14 @@ built-in member.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+import numpy as np
+
 from ..members.law import Law, register
+
+if TYPE_CHECKING:
+    from ..robot import RobotModel
 
 
 @register
@@ -22,3 +29,11 @@ class ComputedTorque(Law):
 
     def torque(Mw, Cx, G, dhat):
         return Mw + Cx + G + dhat
+
+    @staticmethod
+    def design(robot: RobotModel, omega: float, zeta: float, dt: float) -> dict[str, np.ndarray]:
+        """K_p = ω², K_d = 2ζω on every joint: the decoupled loop's exact modes."""
+        from ..gains import computed_torque_gains
+
+        kp, kd = computed_torque_gains(omega, zeta)
+        return {"kp": np.full(robot.nv, kp), "kd": np.full(robot.nv, kd)}

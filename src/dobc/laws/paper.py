@@ -5,7 +5,14 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+import numpy as np
+
 from ..members.law import Law, register
+
+if TYPE_CHECKING:
+    from ..robot import RobotModel
 
 
 @register
@@ -21,3 +28,13 @@ class Paper(Law):
 
     def torque(Mw, Cx, G, E, dhat, kp):
         return Mw + Cx + G + kp * E + dhat
+
+    @staticmethod
+    def design(robot: RobotModel, omega: float, zeta: float, dt: float) -> dict[str, np.ndarray]:
+        """K_p = ω² m per joint (m the effective inertia at the reference
+        configuration), at least `dobc.gains.PAPER_MIN_KP` (K_p = μ + 1 with μ ≥ 1); the
+        law has no damping to design."""
+        from ..gains import PAPER_MIN_KP, joint_space_gains
+
+        kp, _ = joint_space_gains(robot, omega, zeta, inertia="effective")
+        return {"kp": np.maximum(kp, PAPER_MIN_KP)}

@@ -6,7 +6,14 @@ built-in member.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+import numpy as np
+
 from ..members.law import Law, register
+
+if TYPE_CHECKING:
+    from ..robot import RobotModel
 
 
 @register
@@ -23,3 +30,12 @@ class PDPlus(Law):
 
     def torque(Mw, Cx, G, E, Ed, dhat, kp, kd):
         return Mw + Cx + G + kp * E + kd * Ed + dhat
+
+    @staticmethod
+    def design(robot: RobotModel, omega: float, zeta: float, dt: float) -> dict[str, np.ndarray]:
+        """K_p = ω² m, K_d = 2ζω m per joint, m the joint's effective inertia
+        1/(M_n⁻¹)_ii at the reference configuration (`dobc.gains.joint_space_gains`)."""
+        from ..gains import joint_space_gains
+
+        kp, kd = joint_space_gains(robot, omega, zeta, inertia="effective")
+        return {"kp": kp, "kd": kd}

@@ -30,7 +30,9 @@ class Env(dict):
         self.dyn = dyn
 
     def __missing__(self, name: str) -> np.ndarray:
-        if name == "q_d" and "q" in self:  # q ⊕ E (nq = nv: the same as q + E)
+        if name == "m":  # the joints' inertias M_n,ii
+            value = np.diagonal(self.dyn.M)
+        elif name == "q_d" and "q" in self:  # q ⊕ E (nq = nv: the same as q + E)
             value = pin.integrate(self.dyn.model, self["q"], self["E"])
         elif name in PRODUCTS and name not in ("Mw", "Cx"):
             mat, vec = PRODUCTS[name]
@@ -48,7 +50,7 @@ def env_at(dyn: NominalDynamics, v, v_d, a_d, E, Ed) -> Env:
     env: dict[str, Any] = {"v": v, "v_d": v_d, "a_d": a_d, "E": E, "Ed": Ed}
     if dyn.nq == dyn.nv:
         env["q"] = dyn._q
-    env["G"], env["m"] = dyn.G, np.diagonal(dyn.M)
+    env["G"] = dyn.G
     return Env(dyn, env)
 
 
@@ -75,8 +77,12 @@ def call(member: type, fname: str, env: Mapping[str, Any], fn=None, args=None) -
     return fn(*values)
 
 
-def _per_joint(value: Any, n: int) -> np.ndarray:
-    return np.broadcast_to(value, (n,)).astype(float)
+def per_joint(value: Any, n: int) -> np.ndarray:
+    """``value`` as a new float vector of n (a scalar broadcast)."""
+    a = np.asarray(value, dtype=float)
+    if a.shape == (n,):
+        return a.copy() if a is value else a  # (never an input's own array)
+    return np.broadcast_to(a, (n,)).copy()
 
 
 def law_products(law: type, gains: Mapping[str, np.ndarray], env: Env) -> Env:
@@ -92,20 +98,27 @@ def law_products(law: type, gains: Mapping[str, np.ndarray], env: Env) -> Env:
 def law_torque(law: type, env: Env, dhat: np.ndarray | float) -> np.ndarray:
     """The law's τ (with ``dhat``) on ``env`` (`law_products`')."""
     env["dhat"] = dhat
-    return _per_joint(call(law, "torque", env), env.dyn.nv)
+    return per_joint(call(law, "torque", env), env.dyn.nv)
 
 
 def states_of(member: type, z: np.ndarray, n: int) -> dict[str, np.ndarray]:
     """An observer's state vector (state-major) as its named states."""
-    names = member.state_names()
-    return {name: z[s * n : (s + 1) * n] for s, name in enumerate(names)}
+    if member.states == 1:
+        return {"z": z}
+    return {name: z[s * n : (s + 1) * n] for s, name in enumerate(member.state_names())}
+
+
+def _with(member: type, gains: Mapping[str, np.ndarray], env: Env, z: np.ndarray) -> Env:
+    """A copy of ``env`` with the observer's gains and its states at ``z``."""
+    full = Env(env.dyn, env)
+    full.update(gains)
+    full.update(states_of(member, z, env.dyn.nv))
+    return full
 
 
 def estimate(member: type, gains: Mapping[str, np.ndarray], env: Env, z: np.ndarray) -> np.ndarray:
     """The observer's d̂ on ``env`` at the state ``z``."""
-    n = env.dyn.nv
-    full = Env(env.dyn, {**env, **gains, **states_of(member, z, n)})
-    return _per_joint(call(member, "estimate", full), n)
+    return per_joint(call(member, "estimate", _with(member, gains, env, z)), env.dyn.nv)
 
 
 def rate(
@@ -113,10 +126,12 @@ def rate(
 ) -> np.ndarray:
     """The observer's ż (state-major) on ``env`` at the state ``z`` with τ = ``tau``."""
     n = env.dyn.nv
-    full = Env(env.dyn, {**env, **gains, **states_of(member, z, n), "tau": tau})
-    full["dhat"] = estimate(member, gains, env, z)
+    full = _with(member, gains, env, z)
+    full["dhat"] = per_joint(call(member, "estimate", full), n)  # (its products kept)
+    full["tau"] = tau
     rates = call(member, "rate", full)
-    rates = (rates,) if member.states == 1 else tuple(rates)
+    if member.states == 1:
+        return per_joint(rates, n)
     return np.concatenate([np.broadcast_to(r, (n,)) for r in rates]).astype(float)
 
 

@@ -12,8 +12,12 @@ The step evaluates M_n, C_n, G_n once on its own Pinocchio ``Data``, then, in on
 
 With numba (`dobc._jit`) the four stages are one compiled function, generated for the
 pair from the argument names of their functions (`kernel_source`), which calls the
-member's functions compiled by numba on numbers. Without it, the same stages run on
-numpy, each function called once on whole vectors. Both leave the same rows.
+member's functions compiled by numba on numbers (kept on disk for later processes:
+`dobc.members._kernel_cache`). Without it, the same stages run on numpy
+(`dobc.members._numpy_step`): for a pair whose functions are linear in the step's
+inputs — the built-ins, most laws — as two matrix products a period, the maps the
+functions give when called once on symbolic vectors (`dobc.members._numpy_map`);
+otherwise each function called once on whole vectors. Both leave the same rows.
 """
 
 from __future__ import annotations
@@ -184,38 +188,66 @@ _kernels: dict[tuple[type, type | None], Callable[..., int] | None] = {}
 _njitted: dict[Callable[..., Any], Any] = {}
 
 
+def _step_text(law: type[Law], obs: type[ObserverLaw] | None, fns: dict[str, Any]) -> str | None:
+    """The module file of the pair's step for `dobc.members._kernel_cache` (its members'
+    functions imported by their paths), or None if one cannot be imported by path."""
+    from . import _kernel_cache as kc
+
+    who = law.__name__ + (f" with {obs.__name__}" if obs is not None else "")
+    lines = [*kc.header(f"The compiled step of {who}"), "import math", "", "import numba", ""]
+    lines += ["from dobc.members._kernel_cache import member, signature", ""]
+    for alias, fn in fns.items():
+        path = kc.import_path(fn)
+        if path is None:
+            return None
+        lines.append(f"{alias} = member({path[0]!r}, {path[1]!r})")
+    lines += ["", "", kernel_source(law, obs), ""]
+    lines += [f'kernel = numba.njit(signature("step"), {kc.CACHED})(kernel)']
+    return "\n".join(lines) + "\n"
+
+
+def _cached_step(law: type[Law], obs: type[ObserverLaw] | None, fns: dict[str, Any]) -> Any:
+    """The pair's step loaded from (or compiled into) the cache on disk
+    (`dobc.members._kernel_cache`), or None where it cannot be cached."""
+    from . import _kernel_cache as kc
+
+    text = _step_text(law, obs, fns)
+    if text is None:
+        return None
+    module = kc.load("step", text, fns.values(), ("step",))
+    return None if module is None else module.kernel
+
+
 def compiled_kernel(law: type[Law], obs: type[ObserverLaw] | None) -> Callable[..., int] | None:
     """The pair's compiled step, or None where the numpy step runs (no numba, or
     ``DOBC_BACKEND=numpy``; a function numba cannot compile: a `RuntimeWarning` says
-    which, or an error under ``DOBC_BACKEND=numba``)."""
+    which, or an error under ``DOBC_BACKEND=numba``). Loaded from the cache on disk
+    after the first time (`dobc.members._kernel_cache`; compiled in memory where it
+    cannot be cached)."""
     from .. import _jit
 
-    if _jit.kernel() is None:  # the project's backend choice (and numba's presence)
+    if not _jit.enabled():  # the project's backend choice (and numba's presence)
         return None
     key = (law, obs)
     if key in _kernels:
         return _kernels[key]
     import numba
-    from numba import types
 
-    f8, i8 = types.float64, types.int64
-    vec = types.Array(f8, 1, "A", readonly=True)
-    mat = types.Array(f8, 2, "A", readonly=True)
-    table = types.Array(f8, 2, "C")
-    flags = types.Array(i8, 1, "C", readonly=True)
-    sig = i8(vec, vec, vec, vec, vec, mat, mat, vec, table, mat, flags)
+    from . import _kernel_cache as kc
+
     fns = {"law_vectors": law.spec()["vectors"][0], "law_torque": law.spec()["torque"][0]}
     if obs is not None:
         fns |= {"obs_estimate": obs.spec()["estimate"][0], "obs_rate": obs.spec()["rate"][0]}
     try:
-        namespace: dict[str, Any] = {"math": math}
-        for alias, fn in fns.items():
-            if fn not in _njitted:
-                _njitted[fn] = numba.njit(nogil=True, error_model="numpy")(fn)
-            namespace[alias] = _njitted[fn]
-        source = kernel_source(law, obs)
-        exec(compile(source, f"<dobc step of {law.__name__}+{obs}>", "exec"), namespace)
-        kernel = numba.njit(sig, nogil=True, error_model="numpy")(namespace["kernel"])
+        kernel = _cached_step(law, obs, fns)
+        if kernel is None:  # (not cacheable here: compiled for this process alone)
+            namespace: dict[str, Any] = {"math": math}
+            for alias, fn in fns.items():
+                namespace[alias] = kc.njitted(fn)
+            source = kernel_source(law, obs)
+            exec(compile(source, f"<dobc step of {law.__name__}+{obs}>", "exec"), namespace)
+            sig = kc.signature("step")
+            kernel = numba.njit(sig, nogil=True, error_model="numpy")(namespace["kernel"])
     except Exception as exc:  # a function numba cannot compile: the numpy step can run it
         who = f"{law.__name__}" + (f" with {obs.__name__}" if obs is not None else "")
         if _jit.backend() == "numba":
@@ -239,8 +271,9 @@ def compiled_kernel(law: type[Law], obs: type[ObserverLaw] | None) -> Callable[.
 
 # ------------------------------------------------------------------ the numpy stages
 class VectorStages:
-    """The four stages on numpy vectors, on a table laid out by `Layout` (the numpy
-    step, the compiled step's checked fallback, and `Controller.applied`'s rate)."""
+    """The functions on numpy vectors, on a table laid out by `Layout`: the numpy step's
+    stages that are not linear maps (`bound`: each function with the arrays it reads,
+    taken once) and `Controller.applied`'s rate (`env`, `rates_into`)."""
 
     def __init__(self, law: type[Law], obs: type[ObserverLaw] | None, lay: Layout) -> None:
         self.lay = lay
@@ -266,34 +299,16 @@ class VectorStages:
         fn, args = spec
         return fn(*[env[a] for a in args])
 
-    def run(self, T, P, q, v, q_d, v_d, a_d, M, C, G, *, same_space, has_limit) -> None:
-        """Stages 1–3 into ``T`` (z⁺ into its ``zn`` rows; nothing committed)."""
-        lay, r = self.lay, self.lay.rows
-        if same_space:
-            np.subtract(q_d, q, out=T[r["E"]])
-        np.subtract(v_d, v, out=T[r["Ed"]])
-        for a, value in (("q", q), ("v", v), ("q_d", q_d), ("v_d", v_d), ("a_d", a_d)):
-            if a in lay.kept:
-                T[r["in_" + a]] = value
-        env = self.env(T, P, q, v, q_d, v_d, a_d, M, G, same_space)
-        w, x = self.call(self.law_spec["vectors"], env)
-        T[r["w"]], T[r["x"]] = w, x
-        vecs = {"w": T[r["w"]], "x": T[r["x"]], "v": v, "v_d": v_d, "a_d": a_d}
-        for p in lay.products:
-            mat, vec = PRODUCTS[p]
-            T[r[p]] = (C.T if mat == "CT" else M if mat == "M" else C) @ vecs[vec]
-        dhat = 0.0 if self.obs_spec is None else self.call(self.obs_spec["estimate"], env)
-        T[r["dhat"]] = dhat
-        env["dhat"] = T[r["dhat"]]
-        T[r["raw"]] = self.call(self.law_spec["torque"], env)
-        T[r["tau"]] = T[r["raw"]]
-        if has_limit:
-            lim = P[lay.p_lim]
-            np.minimum(np.maximum(T[r["tau"]], -lim), lim, out=T[r["tau"]])
-        T[r["E_out"]] = T[r["E"]]
-        T[r["G_n"]] = G
-        if self.obs_spec is not None:
-            self.rates_into(T, env, T[r["tau"]], "z", "zn")
+    def bound(
+        self, kind: str, fname: str, views: dict[str, np.ndarray]
+    ) -> tuple[Callable[..., Any], tuple[np.ndarray, ...]]:
+        """The function ``fname`` of the law (``kind="law"``) or the observer with the
+        arrays it reads, ``views[name]`` for each argument: what the numpy step calls,
+        ``fn(*args)``, with no lookup per step (the arrays are views the step writes)."""
+        spec = self.law_spec if kind == "law" else self.obs_spec
+        assert spec is not None
+        fn, args = spec[fname]
+        return fn, tuple(views[a] for a in args)
 
     def rates_into(self, T, env, tau, src: str, dst: str) -> None:
         """``dst`` rows = ``src`` rows + dt ż with τ = ``tau`` (states as in ``src``)."""
@@ -334,7 +349,8 @@ def member_gains(ctrl: MemberController) -> tuple[dict[str, np.ndarray], dict[st
 
 def member_step(ctrl: MemberController) -> Step:
     """The `dobc._step.Step` of a member controller (see the module's docstring)."""
-    from .._step import Step, StepOutput, bounded_state, checked_input, finite_output
+    from .._step import Step, StepOutput, checked_input
+    from ._numpy_step import NumpyStep, table
 
     law, obs = member_pair(ctrl)
     lay = Layout(law, obs)
@@ -356,7 +372,7 @@ def member_step(ctrl: MemberController) -> Step:
         pin.computeGeneralizedGravity,
     )
     M, C, G = data.M, data.C, data.g
-    T = np.zeros((lay.n_rows, n))
+    buf, T = table(lay, n, nq)  # (T: the end of the numpy step's buffer)
     limit = ctrl.torque_limit
     F = np.array([limit is not None, not same_space], dtype=np.int64)
     F.flags.writeable = False
@@ -385,47 +401,35 @@ def member_step(ctrl: MemberController) -> Step:
         P[lay.p_dt] = dt
         P.flags.writeable = False
         cell[0], cell[1] = dt, P
+        if kernel is None:  # the numpy step's maps, for these gains and dt
+            numpy.rebuild(P)
 
-    # the rows a step writes (what its finiteness verdict reads: not the states it
-    # keeps, nor the record's M_n a, C_n v, which `complete` writes)
-    kept_rows = {r["Ma"], r["Cv"], *(r[f"{p}{s}"] for p in ("z", "zp") for s in range(lay.k))}
-    written = np.array([i for i in range(lay.n_rows) if i not in kept_rows])
     z_rows = T[r["z0"] : r["z0"] + lay.k] if lay.k else T[:0]
-    zn_rows = T[r["zn0"] : r["zn0"] + lay.k] if lay.k else T[:0]
-    zp_rows = T[r["zp0"] : r["zp0"] + lay.k] if lay.k else T[:0]
     tau_ro = T[r["tau"]].view()
     tau_ro.flags.writeable = False
+    # the numpy step (`dobc.members._numpy_step`): the step itself without numba, the
+    # compiled step's fallback with it (its maps built the first time it is needed)
+    numpy = NumpyStep(
+        {"ctrl": ctrl, "law": law, "obs": obs, "lay": lay, "n": n, "nq": nq, "buf": buf,
+         "T": T, "model": model, "data": data, "crba": crba, "coriolis": coriolis,
+         "gravity": gravity, "difference": pin.difference, "M": M, "C": C, "G": G,
+         "limit": limit, "saturated": saturated, "cell": cell, "coefficients": coefficients,
+         "stages": stages, "who": who}
+    )  # fmt: skip
 
     def numpy_step(q, v, q_d, v_d, a_d, dt, strict):
-        if strict:
-            q, v, q_d, v_d, a_d = checked_input(ctrl, q, v, q_d, v_d, a_d)
-        crba(model, data, q)
-        coriolis(model, data, q, v)
-        gravity(model, data, q)
-        if not same_space:
-            T[r["E"]] = pin.difference(model, q, q_d)
-        with np.errstate(all="ignore"):
-            stages.run(T, cell[1], q, v, q_d, v_d, a_d, M, C, G, same_space=same_space,
-                       has_limit=limit is not None)  # fmt: skip
-        finite = bool(np.all(np.isfinite(T[written])))
-        bounded = float(np.max(np.abs(zn_rows), initial=0.0)) <= STATE_BOUND
-        if not (finite and bounded):
-            if not strict:
-                return None
-            finite_output(T[r["tau"]], "τ", who)
-            finite_output(zn_rows, "the next observer state", who)
-            bounded_state(zn_rows, who)
-        if saturated is not None:
-            np.not_equal(T[r["tau"]], T[r["raw"]], out=saturated)
-        zp_rows[:] = z_rows
-        z_rows[:] = zn_rows
-        return tau_ro
+        # (the compiled step's fallback) numbers of another kind — lists, integers — as
+        # float64 arrays through the compiled arithmetic again, a DOBCError naming one
+        # that is not numbers; else the numpy step, which names what is wrong (or None)
+        args = (q, v, q_d, v_d, a_d)
+        if strict and not all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in args):
+            return step(*checked_input(ctrl, *args), dt, strict)
+        numpy.ensure()
+        return numpy.step(q, v, q_d, v_d, a_d, dt, strict)
 
     def step(q, v, q_d, v_d, a_d, dt, strict=True):
         if dt != cell[0]:
             coefficients(check.positive_scalar(dt, "dt"))
-        if kernel is None:
-            return numpy_step(q, v, q_d, v_d, a_d, dt, strict)
         try:
             crba(model, data, q)
             coriolis(model, data, q, v)
@@ -459,16 +463,23 @@ def member_step(ctrl: MemberController) -> Step:
         T[r["Ma"]] = M @ a
         T[r["Cv"]] = C @ v
 
-    unused = np.zeros(n)
+    if kernel is not None:  # the lines of the lockstep's record (`dobc.members.lanes`)
+        from .lanes import products
 
-    def lane(dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        prod, Ma_row, Cv_row = products(), T[r["Ma"]], T[r["Cv"]]
+
+        def complete_jit(q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
+            prod(M, C, a, v, Ma_row, Cv_row)
+
+    def lane(dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if dt != cell[0]:
             coefficients(check.positive_scalar(dt, "dt"))
-        return T, cell[1], F, unused
+        return T, cell[1], F
 
-    out.complete = complete
+    out.complete = complete_jit if kernel is not None else complete
     s = Step()
-    s.step, s.applied, s.rearm, s.output = step, applied, rearm, out
+    s.step = step if kernel is not None else numpy.step
+    s.applied, s.rearm, s.output = applied, rearm, out
     s.backend = "numba" if kernel is not None else "numpy"
     s.lane, s.program = None, None
     if kernel is not None:  # (its lockstep kernels compiled when a batch first asks)

@@ -1,7 +1,7 @@
 """A member pair's step on every lane of a lockstep batch (`dobc.simulate_many`).
 
 A batch's lanes all run one pair, each on its own table (the rows of `compile.Layout`)
-and coefficients. Per period, as `dobc.equations`' lockstep kernels do for the built-ins:
+and coefficients. Per period:
 
 - ``lockstep``: the pair's compiled step on every lane at the state its controller sees,
   M_n, C_n, G_n read where Pinocchio left them in the lane's ``Data``; the lanes the
@@ -11,7 +11,9 @@ and coefficients. Per period, as `dobc.equations`' lockstep kernels do for the b
   run alone: the same lines);
 - ``record``: the run's row (q, v, [τ, d̂, E, G_n, M_n a, C_n v]).
 
-`program` gives the three, compiled for the pair once a process.
+`program` gives the three, compiled for the pair once a process — loaded from the
+cache on disk after the first time (`dobc.members._kernel_cache`: each is generated
+source, which that module writes into a file numba can cache beside).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ class Program:
         r = lay.rows
         self.z0, self.k, self.rec0 = (r["z0"] if lay.k else 0), lay.k, r["tau"]
 
-    def actuate(self, Ts, Ps, Fs, Ldt, MCG, limit, has_limit, status, TAU, SAT) -> int:
+    def actuate(self, Ts, Ps, Fs, MCG, limit, has_limit, status, TAU, SAT) -> int:
         return self._actuate(Ts, Ps, Fs, MCG, limit, has_limit, status, TAU, SAT)
 
     def record(self, k, ids, S, A, MCG, Ts, QV, REC, sat, SAT) -> int:
@@ -140,99 +142,94 @@ def _record(k, ids, S, A, MCG, Ts, QV, REC, sat, SAT, rec0):  # pragma: no cover
     return 0
 
 
-def _make_lockstep(kernel: Callable[..., int]) -> Callable[..., int]:
-    def lockstep(k, ref, S, X, QD, VD, AD, MCG, Ts, Ps, Fs, status, v_check, flag):
-        n = S.shape[2]
-        count = 0
-        for j in range(S.shape[0]):
-            r = ref[j]
-            M, C = lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n)
-            G = lane_matrix(MCG, j, 2, n)[:, 0]
-            status[j] = kernel(
-                X[j, 0], X[j, 1], QD[r, k], VD[r, k], AD[r, k], M, C, G, Ts[j], Ps[j], Fs[j]
-            )
-            vv = 0.0
-            for i in range(n):
-                vv += S[j, 1, i] * S[j, 1, i]
-            if status[j] != OK or not vv <= v_check:
-                flag[count] = j
-                count += 1
-        return count
-
-    return lockstep
-
-
-class _Builtin:
-    """The lockstep kernels of `dobc.equations` (the built-in laws and observers), with
-    `Program`'s interface."""
-
-    def __init__(self) -> None:
-        from .. import _jit
-
-        k = _jit.lanes()
-        assert k is not None
-        self.lockstep, self._actuate, self.record = k["lockstep"], k["actuate"], k["record"]
-
-    def actuate(self, Ts, Ps, Fs, Ldt, MCG, limit, has_limit, status, TAU, SAT) -> int:
-        return self._actuate(Ts, Fs, Ldt, limit, has_limit, status, TAU, SAT)
-
-    def state(self, Ts: np.ndarray, j: int) -> np.ndarray:
-        from .. import equations
-
-        return Ts[j, equations._Z]
-
-
-_builtin: list[_Builtin] = []
-
-
-def builtin_program() -> _Builtin:
-    """The built-ins' `Program` (one a process)."""
-    if not _builtin:
-        _builtin.append(_Builtin())
-    return _builtin[0]
+def _lockstep_source() -> str:
+    """The pair's ``lockstep`` (see the module's docstring), as Python source: ``kernel``
+    is the pair's compiled step."""
+    return f"""def lockstep(k, ref, S, X, QD, VD, AD, MCG, Ts, Ps, Fs, status, v_check, flag):
+    n = S.shape[2]
+    count = 0
+    for j in range(S.shape[0]):
+        r = ref[j]
+        M, C = lane_matrix(MCG, j, 0, n), lane_matrix(MCG, j, 1, n)
+        G = lane_matrix(MCG, j, 2, n)[:, 0]
+        status[j] = kernel(
+            X[j, 0], X[j, 1], QD[r, k], VD[r, k], AD[r, k], M, C, G, Ts[j], Ps[j], Fs[j]
+        )
+        vv = 0.0
+        for i in range(n):
+            vv += S[j, 1, i] * S[j, 1, i]
+        if status[j] != {OK} or not vv <= v_check:
+            flag[count] = j
+            count += 1
+    return count
+"""
 
 
 _programs: dict[tuple[type, type | None], Program | None] = {}
 
 
+def _who(law: type[Law], obs: type[ObserverLaw] | None) -> str:
+    return law.__name__ + (f" with {obs.__name__}" if obs is not None else "")
+
+
+def _program_text(law: type[Law], obs: type[ObserverLaw] | None, kernel: Any) -> str | None:
+    """The module file of the pair's ``lockstep`` and ``actuate`` for
+    `dobc.members._kernel_cache`, or None where they cannot be cached (its step is not:
+    a member not importable by path, or a directory not writable)."""
+    from . import _kernel_cache as kc
+
+    step = getattr(getattr(kernel, "py_func", None), "__module__", None)
+    if not isinstance(step, str) or not step.startswith(kc.PREFIX):
+        return None
+    lines = [*kc.header(f"The lockstep kernels of {_who(law, obs)}"), "import math", ""]
+    lines += ["import numba", "", "from dobc.equations import lane_matrix"]
+    lines += ["from dobc.members._kernel_cache import loaded, member, signature", ""]
+    lines += [f"kernel = loaded({step!r}).kernel"]
+    if obs is not None:
+        path = kc.import_path(obs.spec()["rate"][0])
+        if path is None:
+            return None
+        lines += [f"obs_rate = member({path[0]!r}, {path[1]!r})"]
+    lines += ["", "", _lockstep_source(), "", _actuate_source(law, obs), ""]
+    lines += [f'lockstep = numba.njit(signature("lockstep"), {kc.CACHED})(lockstep)']
+    lines += [f'actuate = numba.njit(signature("actuate"), {kc.CACHED})(actuate)']
+    return "\n".join(lines) + "\n"
+
+
 def program(law: type[Law], obs: type[ObserverLaw] | None) -> Program | None:
     """The pair's lockstep kernels, compiled (None without numba, or where its step
-    could not be compiled: its runs then go one at a time)."""
+    could not be compiled: its runs then go one at a time). Loaded from the cache on
+    disk after the first time (`dobc.members._kernel_cache`), as its step is."""
     key = (law, obs)
     if key in _programs:
         return _programs[key]
-    if compiled_kernel(law, obs) is None:
+    kernel = compiled_kernel(law, obs)
+    if kernel is None:
         _programs[key] = None
         return None
     import numba
-    from numba import types
 
     from .. import _jit
+    from . import _kernel_cache as kc
 
-    _jit._lane_matrix_overload()
-    kernel = compiled_kernel(law, obs)
-    f8, i8 = types.float64, types.int64
-    vec = types.Array(f8, 1, "A", readonly=True)
-    lanes2, lanes3 = types.Array(f8, 2, "C"), types.Array(f8, 3, "C")
-    ints = types.Array(i8, 1, "C")
-    iflags = types.Array(i8, 2, "C", readonly=True)
-    addresses = types.Array(types.intp, 2, "C", readonly=True)
-    lanes3_ro = types.Array(f8, 3, "C", readonly=True)
-    lock_sig = i8(i8, ints, lanes3, lanes3, lanes3, lanes3, lanes3, addresses, lanes3,
-                  lanes3_ro, iflags, ints, f8, ints)  # fmt: skip
-    namespace: dict[str, Any] = {"lane_matrix": lane_matrix, "math": math}
-    lockstep = numba.njit(lock_sig, nogil=True, error_model="numpy")(_make_lockstep(kernel))
-    if obs is not None:
-        namespace["obs_rate"] = numba.njit(nogil=True, error_model="numpy")(obs.spec()["rate"][0])
-    src = _actuate_source(law, obs)
-    exec(compile(src, f"<dobc lockstep actuate of {law.__name__}+{obs}>", "exec"), namespace)
-    sat = types.Array(types.boolean, 2, "C")
-    act_sig = i8(lanes3, lanes3_ro, iflags, addresses, vec, types.boolean, ints, lanes2, sat)
-    actuate = numba.njit(act_sig, nogil=True, error_model="numpy")(namespace["actuate"])
-    sat3 = types.Array(types.boolean, 3, "C")
-    rec_sig = i8(i8, ints, lanes3, lanes2, addresses, lanes3, lanes3, lanes3, sat, sat3, i8)
-    record = _record_compiled(rec_sig)
-    prog = Program(Layout(law, obs), lockstep, actuate, record)
+    _jit._lane_matrix_overload()  # (before anything is compiled or loaded)
+    rate = [obs.spec()["rate"][0]] if obs is not None else []
+    text = _program_text(law, obs, kernel)
+    deps = [kc.code(_jit._lane_matrix_overload), *rate]
+    module = kc.load("lanes", text, deps, ("lockstep", "actuate")) if text else None
+    if module is not None:
+        lockstep, actuate = module.lockstep, module.actuate
+    else:  # (not cacheable here: compiled for this process alone)
+        namespace: dict[str, Any] = {"lane_matrix": lane_matrix, "math": math, "kernel": kernel}
+        if obs is not None:
+            namespace["obs_rate"] = kc.njitted(rate[0])
+        where = f"<dobc lockstep of {law.__name__}+{obs}>"
+        exec(compile(_lockstep_source(), where, "exec"), namespace)
+        exec(compile(_actuate_source(law, obs), where, "exec"), namespace)
+        opts: dict[str, Any] = {"nogil": True, "error_model": "numpy"}
+        lockstep = numba.njit(kc.signature("lockstep"), **opts)(namespace["lockstep"])
+        actuate = numba.njit(kc.signature("actuate"), **opts)(namespace["actuate"])
+    prog = Program(Layout(law, obs), lockstep, actuate, _record_compiled())
     _programs[key] = prog
     return prog
 
@@ -240,9 +237,65 @@ def program(law: type[Law], obs: type[ObserverLaw] | None) -> Program | None:
 _record_cache: list = []
 
 
-def _record_compiled(sig):
+def _record_compiled() -> Callable[..., int]:
+    """`_record` compiled (one for every pair; cached on disk as the pairs' kernels)."""
     if not _record_cache:
+        import inspect
+
         import numba
 
-        _record_cache.append(numba.njit(sig, nogil=True, error_model="numpy")(_record))
+        from .. import _jit
+        from . import _kernel_cache as kc
+
+        _jit._lane_matrix_overload()
+        module = None
+        try:
+            source = inspect.getsource(_record)
+        except (OSError, TypeError):  # (no source file: compiled in memory)
+            source = None
+        if source is not None:
+            lines = [*kc.header("The record of member pairs' lockstep runs"), "import numba", ""]
+            lines += ["from dobc.equations import lane_matrix"]
+            lines += ["from dobc.members._kernel_cache import signature", "", "", source, ""]
+            lines += [f'record = numba.njit(signature("record"), {kc.CACHED})(_record)']
+            text = "\n".join(lines) + "\n"
+            module = kc.load("record", text, (kc.code(_jit._lane_matrix_overload),), ("record",))
+        if module is not None:
+            record = module.record
+        else:
+            opts = {"nogil": True, "error_model": "numpy"}
+            record = numba.njit(kc.signature("record"), **opts)(_record)
+        _record_cache.append(record)
     return _record_cache[0]
+
+
+def _products(M, C, a, v, Ma, Cv):  # pragma: no cover - compiled
+    """``Ma``, ``Cv`` = M_n a, C_n v by the lines `_record` computes them (a run alone's
+    record, so that it equals the same run's in lockstep bit for bit)."""
+    n = v.shape[0]
+    for i in range(n):
+        ma = cv = 0.0
+        for jj in range(n):
+            ma += M[i, jj] * a[jj]
+            cv += C[i, jj] * v[jj]
+        Ma[i], Cv[i] = ma, cv
+    return 0
+
+
+_products_cache: list = []
+
+
+def products() -> Callable[..., int]:
+    """`_products` compiled (numba's cache beside this file, or its user-wide one)."""
+    if not _products_cache:
+        import numba
+        from numba import types
+
+        f8 = types.float64
+        vec, row = types.Array(f8, 1, "A", readonly=True), types.Array(f8, 1, "C")
+        mat = types.Array(f8, 2, "A", readonly=True)
+        sig = types.int64(mat, mat, vec, vec, row, row)
+        _products_cache.append(
+            numba.njit(sig, cache=True, nogil=True, error_model="numpy")(_products)
+        )
+    return _products_cache[0]

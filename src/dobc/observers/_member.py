@@ -62,13 +62,28 @@ class MemberObserver(Observer):
 
     # the Observer interface, on a state's nominal dynamics
     def estimate(self, dyn: NominalDynamics, v: np.ndarray, z: np.ndarray) -> np.ndarray:
-        zero = np.zeros(self.nv)
-        return self.estimate_env(vec.env_at(dyn, v, zero, zero, zero, -v), z)
+        # (d̂ reads the measured state alone: the reference is no argument of estimate)
+        member, gains = self.member_law()
+        env = vec.Env(dyn, gains)
+        env["v"], env["G"] = v, dyn.G
+        if dyn.nq == dyn.nv:
+            env["q"] = dyn._q
+        env.update(vec.states_of(member, z, self.nv))
+        return vec.per_joint(vec.call(member, "estimate", env), self.nv)
 
     def derivative(self, dyn, v, v_d, a_d, E, Edot, z, tau):  # type: ignore[override]
-        env = vec.env_at(dyn, v, v_d, a_d, E, Edot)
+        member, gains = self.member_law()
+        env = vec.Env(dyn, gains)  # (one vocabulary for d̂ and ż: products computed once)
+        env.update(v=v, v_d=v_d, a_d=a_d, E=E, Ed=Edot, G=dyn.G, tau=tau)
+        if dyn.nq == dyn.nv:
+            env["q"] = dyn._q
         self._products(env)
-        return self.rate_env(env, z, tau)
+        env.update(vec.states_of(member, z, self.nv))
+        env["dhat"] = vec.per_joint(vec.call(member, "estimate", env), self.nv)
+        rates = vec.call(member, "rate", env)
+        if member.states == 1:
+            return vec.per_joint(rates, self.nv)
+        return np.concatenate([np.broadcast_to(r, (self.nv,)) for r in rates]).astype(float)
 
     def initial_state(self, dyn: NominalDynamics, v: np.ndarray, dhat0: np.ndarray) -> np.ndarray:
         """The states whose estimate is ``dhat0``: the member's ``initial`` if it has one,

@@ -1,3 +1,0 @@
-"""(Moved: `dobc.observers.ndob`.)"""
-
-from ..observers.ndob import NDOB  # noqa: F401
