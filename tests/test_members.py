@@ -234,7 +234,10 @@ def test_stability_warnings_linearise_a_members_own_loop(arm):
     assert "user_pd_plus" in out[0]
     assert "needs control_period" in dobc.gains.stability_warnings(wrong)[0]
     sensed = dobc.gains.stability_warnings(_smc(arm), 1e-3, sensing="torque_arm_7dof")
-    assert len(sensed) == 1 and "without the sensing's delays" in sensed[0]
+    # its gains designed for ideal sensing, through the preset's 3 ms delay: unstable, and
+    # said so with the sensing's delays and filter in the loop (a run measures 95.5 1/s)
+    assert len(sensed) == 1 and "with the sensing's velocity estimate and delays" in sensed[0]
+    assert "is unstable: a mode grows like e^(σt), σ = 9" in sensed[0]
 
     class OwnLaw(dobc.PDPlusController):  # a subclass with another law: not PD+'s analysis
         def law(self, dyn, v, v_d, a_d, E, Edot):

@@ -26,6 +26,7 @@ import warnings
 import numpy as np
 
 from . import _validation as check
+from ._controller import Controller, _states_member, member_pair
 from ._gain_models import (
     DELAY_DESIGN,
     DESIGN_GAIN_MARGIN,
@@ -36,7 +37,6 @@ from ._gain_models import (
     _observer_range,
     model_too_long,
 )
-from .controllers import Controller, _states_member, member_pair
 from .errors import InvalidParameterError
 from .laws import ComputedTorque, Paper, PDPlus
 from .observers import NDOB, PaperAsPrinted, PaperDecoupled
@@ -291,38 +291,88 @@ def stability_warnings(
 
 
 def _linearised_warnings(
-    controller: Controller, who: str, dt: float | None, q: np.ndarray, sens: Sensing | None
+    controller: Controller,
+    who: str,
+    dt: float | None,
+    q: np.ndarray,
+    sens: Sensing | None,
+    points: tuple[tuple[np.ndarray, np.ndarray | None, np.ndarray | None], ...] = (),
 ) -> list[str]:
     """The check of a law or observer the closed forms do not model (``who`` names it):
-    its own sampled loop linearised at rest (`dobc._linearise.loop_growth`)."""
+    its own sampled loop, with the sensing's delays and velocity filter, linearised
+    (`dobc._linearise.growth_rates`) at rest at each configuration of ``q`` (one, or
+    (N, nq): `_gain_models._configurations`) and at ``points`` of a reference
+    ((q_d, q̇_d, q̈_d), frozen there), the worst stated: (g)/(a) σ ≥ 0 is warned; with a
+    sensing, (h) stable but not with the loop gain × `DESIGN_GAIN_MARGIN`. One warning
+    when it cannot check: no period, or a loop past `dobc._linearise.MAX_STATES` states
+    (then the loop without the sensing is checked instead)."""
     if dt is None:
         return [
             f"stability_warnings could not check {who}: it is judged by linearising its"
             " sampled loop, which needs control_period"
         ]
-    from ._linearise import loop_growth
+    from ._gain_models import _configurations
+    from ._linearise import MAX_STATES, LoopTooLong, growth_rates
 
-    sigma = loop_growth(controller, dt, q)
+    at = [(qi, None, None) for qi in _configurations(controller.robot, q)] + list(points)
     out = []
-    where = (
-        f"{who}: its sampled loop at dt = {dt:g} s, linearised at rest on the nominal model"
-        " (the controller's own step and an RK4 of the model, differentiated numerically),"
-    )
-    if not sigma <= 0:
+    try:
+        gains = (1.0,) if sens is None else (1.0, DESIGN_GAIN_MARGIN)
+        rates = growth_rates(controller, dt, at, sens, gains)
+    except LoopTooLong as exc:
         out.append(
-            f"{where} is unstable: a mode grows like e^(σt), σ = {sigma:.3g}/s; lower its"
-            " gains or its observer's, or check the signs of its equations"
+            f"stability_warnings could not check {who} with the sensing's delays and velocity"
+            f" filter: its linearised loop would have {exc.states} states, past the"
+            f" {MAX_STATES} it is evaluated at (dobc._linearise.MAX_STATES), so only the loop"
+            " without them is checked; shorten the filter or the delays, or simulate the loop"
+            " through the sensing to judge them"
+        )
+        sens, rates = None, growth_rates(controller, dt, at, None)
+    rest = len(at) - len(points)
+    where_ = (
+        "at rest"
+        if len(at) == 1
+        else f"at {len(at)} points ({rest} at rest, {len(points)} on the reference, frozen)"
+    )
+
+    def worst_at(i: int) -> str:
+        if len(at) == 1:
+            return ""
+        return f" (worst: {f'configuration {i}' if i < rest else f'reference point {i - rest}'})"
+
+    with_ = (
+        ""
+        if sens is None
+        else f" with the sensing's velocity estimate and delays (τ_d ="
+        f" {sens.loop_delay(dt) * 1e3:.3g} ms; quantisation, noise and slew left out: not linear)"
+    )
+    where = (
+        f"{who}: its sampled loop at dt = {dt:g} s{with_}, linearised {where_} on the nominal"
+        " model (the controller's own step and an RK4 of the model, differentiated"
+        " numerically),"
+    )
+    worst = int(np.argmax(rates[:, 0]))
+    sigma = float(rates[worst, 0])
+    at_point = worst_at(worst)
+    if not sigma <= 0:
+        fix = "" if sens is None else f" (ω·τ_d ≤ {DELAY_DESIGN:g} for its fastest mode)"
+        out.append(
+            f"{where} is unstable{at_point}: a mode grows like e^(σt), σ = {sigma:.4g} 1/s;"
+            f" lower its gains{fix} or its observer's, or check the signs of its equations"
         )
     elif sigma > -1e-9 / dt:
         out.append(
-            f"{where} has a mode that does not decay (σ = 0: nothing in the law restores"
-            " it); check that every joint has a stiffness and a damping term"
+            f"{where} has a mode that does not decay{at_point} (σ = 0: nothing in the law"
+            " restores it); check that every joint has a stiffness and a damping term"
         )
-    if sens is not None:
+    elif sens is not None and np.max(rates[:, 1]) > 0:
+        worst = int(np.argmax(rates[:, 1]))
+        at_point = worst_at(worst)
         out.append(
-            f"stability_warnings checked {who} without the sensing's delays and velocity"
-            " filter (its loop is linearised on the true state): simulate it through the"
-            " sensing to judge them"
+            f"{where} leaves a gain margin under {DESIGN_GAIN_MARGIN:g}{at_point}: stable"
+            f" (σ = {sigma:.4g} 1/s), but a mode grows (σ = {rates[worst, 1]:.4g} 1/s) on a"
+            f" plant {DESIGN_GAIN_MARGIN:g}× lighter than the model or with the gains"
+            f" × {DESIGN_GAIN_MARGIN:g}; lower its gains"
         )
     return out
 
