@@ -141,6 +141,17 @@ def test_make_controller_names_and_refusals():
         compare.make_controller("paper", "ndob", robot)
 
 
+@pytest.mark.parametrize(("name", "obs"), [*compare.CONFIGURATIONS, ("slotine_li", "ndob")])
+def test_make_controller_keeps_a_torque_limit_and_refuses_what_it_does_not_take(name, obs):
+    """An override is a gain of the law or the torque limit; anything else is named, not
+    dropped (a controller built without what was asked for would run unnoticed)."""
+    robot = scenarios.load_robot("two_link")
+    c = compare.make_controller(name, obs, robot, torque_limit=7.0)
+    assert c.torque_limit is not None and list(c.torque_limit) == [7.0, 7.0]
+    with pytest.raises(dobc.InvalidParameterError, match=r"no (gain )?'k_p'"):
+        compare.make_controller(name, obs, robot, k_p=3.0)
+
+
 def test_scenario_reference_stays_within_the_limits():
     for name in ("ur5", "panda", "kinova"):
         sc = scenarios.make_scenario(name)

@@ -135,19 +135,30 @@ def make_controller(
     if name not in _CONTROLLERS or observer not in _OBSERVERS:
         return _member_controller(name, observer, robot, control_period, sens, overrides)
     designed = default_gains(robot, control_period, controller=name, sensing=sens)
+    unknown = sorted(set(overrides) - set(designed) - {"torque_limit"})
+    if unknown:  # (else silently dropped: the controller would run without it)
+        raise InvalidParameterError(
+            f"make_controller: {name} takes no {', '.join(map(repr, unknown))}; it takes"
+            f" {', '.join(designed)} and torque_limit"
+        )
     g: dict = {**designed, **overrides}
+    limit = g.get("torque_limit")
     obs = None if observer == "none" else observer
     if name == "paper":
         if observer == "ndob":
             raise UnknownNameError(
                 "the paper's law takes observer 'none' or 'paper' (its observer assumes its law)"
             )
-        return PaperDOBController(robot, g["mu"], g["psi"], observer=obs == "paper")
+        return PaperDOBController(
+            robot, g["mu"], g["psi"], observer=obs == "paper", torque_limit=limit
+        )
     cls = _KP_KD_LAWS[name]
     bandwidth = g["observer_bandwidth"] if obs is not None else None  # none: no bandwidth
     if name == "damped_dob":
-        return cls(robot, g["kp"], g["kd"], bandwidth, observer=obs)
-    return cls(robot, g["kp"], g["kd"], observer=obs, observer_bandwidth=bandwidth)
+        return cls(robot, g["kp"], g["kd"], bandwidth, observer=obs, torque_limit=limit)
+    return cls(
+        robot, g["kp"], g["kd"], observer=obs, observer_bandwidth=bandwidth, torque_limit=limit
+    )
 
 
 def parse_pair(spec: str) -> tuple[str, str]:
@@ -224,7 +235,9 @@ def _member_controller(
         obs = cls(**observer_gains(cls, robot, np.asarray(g["observer_bandwidth"]), dt))
     if name in _CONTROLLERS:  # a built-in law beside a member observer
         wrapped = None if obs is None else MemberObserver(robot, obs)
-        return _KP_KD_LAWS[name](robot, g["kp"], g["kd"], observer=wrapped)
+        return _KP_KD_LAWS[name](
+            robot, g["kp"], g["kd"], observer=wrapped, torque_limit=g.get("torque_limit")
+        )
     law = resolve_law(name)
     gains = {k: v for k, v in g.items() if k != "observer_bandwidth"}
     return law.controller(robot, observer=obs, **gains)
