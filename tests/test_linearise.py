@@ -330,3 +330,21 @@ def test_a_7_dof_arm_with_a_5_period_delay_is_checked_fast(panda):
     said = st.stability_warnings(ctrl, DT, sensing=s)
     assert time.perf_counter() - start < 0.5
     assert len(said) <= 1
+
+
+def test_stability_warnings_take_points_of_a_reference_for_a_pair_it_linearises():
+    """`points` (q_d, q̇_d, q̈_d) of a reference join the configurations at rest, each loop
+    frozen there; anything but triples of the arm's sizes is refused by name."""
+    from dobc.compare import make_controller
+    from dobc.scenarios import exercising_reference, load_robot
+
+    arm = load_robot("two_link")
+    ctrl = make_controller("slotine_li", "ndob", arm, 1e-3)
+    ref = exercising_reference(arm)
+    points = [(r.q, r.v, r.a) for r in (ref(t) for t in (0.0, 0.7, 1.3))]
+    out = dobc.gains.stability_warnings(ctrl, 1e-3, sensing="torque_arm_7dof", points=points)
+    assert len(out) == 1 and "linearised at 4 points (1 at rest, 3 on the reference" in out[0]
+    with pytest.raises(dobc.InvalidParameterError, match=r"points\[0\] must be a \(q_d, v_d"):
+        dobc.gains.stability_warnings(ctrl, 1e-3, points=[(1.0, 2.0)])
+    with pytest.raises(dobc.DimensionError, match=r"points\[0\] q_d must have size 2"):
+        dobc.gains.stability_warnings(ctrl, 1e-3, points=[(np.zeros(3), np.zeros(2), np.zeros(2))])

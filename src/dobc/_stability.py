@@ -22,6 +22,7 @@ discrete model (docs/equations.md §15; the model is in `dobc._gain_models`).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -66,6 +67,7 @@ def stability_warnings(
     *,
     q: np.ndarray | None = None,
     sensing: Sensing | None = None,
+    points: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
 ) -> list[str]:
     """What the controller's gains will do in a loop sampled every ``control_period``
     [s] (zero-order hold, explicit-Euler observer), one sentence each, with the reason.
@@ -134,6 +136,14 @@ def stability_warnings(
     (i) **Observer passes velocity noise.** σ_τ,i = L_i √(Σ_j (M_n,ij σ_v,j)²) above
         `NOISE_WARN_FRACTION` (5 %) of the joint's gravity capacity m g r_i, with σ_v
         the velocity estimate's noise (`Sensing.velocity_noise_std`).
+
+    A law or observer these closed forms do not model (a member pair other than the
+    built-in laws with the observers they model: `dobc.members`) is judged instead by
+    its own one-period map, the sensing's velocity filter and delays included,
+    linearised numerically (`dobc._linearise`) at rest at ``q`` and, if given, at
+    ``points`` of a reference — (q_d, q̇_d, q̈_d) triples, the loop frozen at each — with
+    the worst growth rate stated ((g), (a); with a sensing (h) too); one sentence says
+    when it could not check.
     """
     dt = None if control_period is None else check.positive_scalar(control_period, "control_period")
     sens = non_ideal(sensing)
@@ -147,7 +157,7 @@ def stability_warnings(
     name = type(controller).__name__
     unmodelled = _unmodelled(controller)
     if unmodelled is not None:  # its own loop linearised, rather than another law's analysis
-        return _linearised_warnings(controller, unmodelled, dt, q, sens)
+        return _linearised_warnings(controller, unmodelled, dt, q, sens, _points(robot, points))
     law = _law_of(controller)
     gains = controller.member_law()[1]  # type: ignore[index]
     is_ct, is_paper = law is ComputedTorque, law is Paper
@@ -288,6 +298,24 @@ def stability_warnings(
     if sens is not None:
         out += _sensing_warnings(controller, law_modes, dt, sens, q, undamped=undamped)
     return out
+
+
+def _points(robot, points) -> tuple:
+    """``points`` as (q_d, q̇_d, q̈_d) vectors of ``robot`` (a clear error otherwise)."""
+    if points is None:
+        return ()
+    out = []
+    for k, p in enumerate(points):
+        if not (isinstance(p, tuple | list) and len(p) == 3):
+            raise InvalidParameterError(
+                f"points[{k}] must be a (q_d, v_d, a_d) triple, got {type(p).__name__}"
+            )
+        out.append((
+            check.vector(p[0], robot.nq, f"points[{k}] q_d"),
+            check.vector(p[1], robot.nv, f"points[{k}] v_d"),
+            check.vector(p[2], robot.nv, f"points[{k}] a_d"),
+        ))  # fmt: skip
+    return tuple(out)
 
 
 def _linearised_warnings(
