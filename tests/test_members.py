@@ -393,3 +393,20 @@ def test_a_law_reading_dt_runs_sampled_and_says_why_not_continuous(arm, true_arm
     assert_allclose(_sim(true_arm, ctrl, 0.3).q, _sim(true_arm, plain, 0.3).q, atol=1e-12)
     with pytest.raises(InvalidParameterError, match=r"reads 'dt', which the continuous-time"):
         dobc.simulate(true_arm, ctrl, tl.paper_reference(), 0.1)
+
+
+def test_an_observer_of_its_own_naming_a_member_runs_the_generic_step(arm):
+    """An `Observer` subclass (not a `MemberObserver`) that states a `member_law` has not
+    the member observer's vector methods: its own `derivative` runs, on the generic step."""
+    from dobc.observers import NDOB
+
+    class Own(dobc.Observer):
+        def member_law(self):
+            return NDOB, {"L": self.gain}
+
+        def derivative(self, dyn, v, v_d, a_d, E, Edot, z, tau):
+            return self.gain * (tau + dyn.C.T @ v - dyn.G - self.estimate(dyn, v, z))
+
+    ctrl = dobc.PDPlusController(arm, 100.0, 10.0, observer=Own(arm, 5.0))
+    assert ctrl.backend == "python"
+    assert ctrl.observer_kind == "custom"

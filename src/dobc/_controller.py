@@ -355,13 +355,14 @@ def _states_member(obj: object, base: type, methods: tuple[str, ...]) -> bool:
     owner = _first_owner(type(obj), "member_law")
     if owner is None or owner is base:
         return False
-    return all(mro.index(owner) <= mro.index(_first_owner(type(obj), m)) for m in methods)
+    owners = [_first_owner(type(obj), m) for m in methods]  # (None: it has no such method)
+    return all(o is not None and mro.index(owner) <= mro.index(o) for o in owners)
 
 
 _STATES: dict[tuple[type, type], bool] = {}
 
 #: What an observer's member functions are, on vectors and in the step.
-_OBSERVER_METHODS = ("estimate", "derivative", "initial_state", "estimate_env", "rate_env")
+_OBSERVER_METHODS = ("estimate", "derivative", "initial_state", "rate_env")
 
 
 def member_pair(ctrl: Controller) -> tuple[type, type | None] | None:

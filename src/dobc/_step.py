@@ -179,7 +179,7 @@ def generic_step(ctrl: Controller) -> Step:
 
 # ------------------------------------------------------------------ which step
 def build(ctrl: Controller) -> Step:
-    """The member step of the pair ``ctrl`` runs (`dobc.controllers.member_pair`), or
+    """The member step of the pair ``ctrl`` runs (`dobc._controller.member_pair`), or
     the generic step of a law or observer of its own."""
     from ._controller import member_pair
 

@@ -330,15 +330,6 @@ class VectorStages:
 
 
 # ------------------------------------------------------------------ the step
-def member_pair(ctrl: MemberController) -> tuple[type[Law], type[ObserverLaw] | None]:
-    """The member law and observer ``ctrl`` runs (`dobc.Controller.member_law`, the
-    observer's `dobc.observers.Observer.member_law`)."""
-    pair = ctrl.member_law()
-    assert pair is not None, "member_step of a controller that is not a member's"
-    obs = ctrl.observer.member_law() if ctrl.observer is not None else None
-    return pair[0], (obs[0] if obs is not None else None)
-
-
 def member_gains(ctrl: MemberController) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """The law's and the observer's gains by name, as ``ctrl`` holds them now."""
     pair = ctrl.member_law()
@@ -349,10 +340,13 @@ def member_gains(ctrl: MemberController) -> tuple[dict[str, np.ndarray], dict[st
 
 def member_step(ctrl: MemberController) -> Step:
     """The `dobc._step.Step` of a member controller (see the module's docstring)."""
+    from .._controller import member_pair
     from .._step import Step, StepOutput, checked_input
     from ._numpy_step import NumpyStep, table
 
-    law, obs = member_pair(ctrl)
+    pair = member_pair(ctrl)
+    assert pair is not None, "member_step of a controller whose step is the generic one"
+    law, obs = pair
     lay = Layout(law, obs)
     r = lay.rows
     model = ctrl.robot.model

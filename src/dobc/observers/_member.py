@@ -48,10 +48,6 @@ class MemberObserver(Observer):
         return f"{member.__name__}(nv={self.nv}, {text})"
 
     # on an `Env` the caller built (a member controller gives the law's products)
-    def estimate_env(self, env: vec.Env, z: np.ndarray) -> np.ndarray:
-        member, gains = self.member_law()
-        return vec.estimate(member, gains, env, z)
-
     def rate_env(self, env: vec.Env, z: np.ndarray, tau: np.ndarray) -> np.ndarray:
         member, gains = self.member_law()
         return vec.rate(member, gains, env, z, tau)

@@ -19,22 +19,28 @@ if TYPE_CHECKING:
     from ..robot import RobotModel
 
 
+class MomentumEstimate(ObserverLaw):
+    """What the NDOB and the paper's observer share (not a member of its own): the
+    estimate d̂ = z − p of paper (9), p = L M_n q̇, and the state z(0) = p + d̂₀ a reset
+    gives for a wanted d̂₀. Its subclasses state their gains (``L`` among them) and ż."""
+
+    def estimate(z, Mv, L):
+        return z - L * Mv
+
+    def initial(dhat0, Mv, L):  # z(0) = p + d̂₀, p = L M_n q̇
+        return L * Mv + dhat0
+
+
 @register
-class NDOB(ObserverLaw):
+class NDOB(MomentumEstimate):
     """The torque NDOB (Chen et al. 2000): ``L`` [rad/s] per joint; d̂̇ = L (d − d̂)."""
 
     name = "ndob"
     gains = ("L",)
     states = 1
 
-    def estimate(z, Mv, L):
-        return z - L * Mv
-
     def rate(z, tau, CTv, G, dhat, L):
         return L * (tau + CTv - G - dhat)
-
-    def initial(dhat0, Mv, L):  # z(0) = p + d̂₀, p = L M_n q̇
-        return L * Mv + dhat0
 
     @staticmethod
     def design(robot: RobotModel, bandwidth: np.ndarray, dt: float) -> dict[str, np.ndarray]:

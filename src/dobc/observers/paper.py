@@ -19,6 +19,7 @@ from .. import _validation as check
 from ..members.law import ObserverLaw, register
 from ._base import _gains_text
 from ._member import MemberObserver
+from .ndob import MomentumEstimate
 
 if TYPE_CHECKING:
     from ..members._vectors import Env
@@ -26,39 +27,27 @@ if TYPE_CHECKING:
 
 
 @register
-class PaperAsPrinted(ObserverLaw):
+class PaperAsPrinted(MomentumEstimate):
     """Paper (8): ż = L (M_n q̈_d + C_n q̇_d + C_nᵀ q̇_d + K_p E + K_d Ė), d̂ = z − L M_n q̇;
     ``L`` = β [1/s], ``kp``, ``kd`` the law's. Beside its law d̂̇ = L (d − d̂) + L C_nᵀ Ė."""
 
     name = "paper"
     gains = ("L", "kp", "kd")
 
-    def estimate(z, Mv, L):
-        return z - L * Mv
-
     def rate(Mw, Cx, CTvd, E, Ed, L, kp, kd):
         return L * (Mw + Cx + CTvd + kp * E + kd * Ed)
 
-    def initial(dhat0, Mv, L):  # z(0) = p + d̂₀, p = L M_n q̇
-        return L * Mv + dhat0
-
 
 @register
-class PaperDecoupled(ObserverLaw):
+class PaperDecoupled(MomentumEstimate):
     """Paper (8) made consistent with the damped law (docs/equations.md §7):
     ż = L (M_n q̈_d + C_n q̇_d + C_nᵀ q̇ + K_p E + K_d Ė); beside its law d̂̇ = L (d − d̂)."""
 
     name = "paper_decoupled"
     gains = ("L", "kp", "kd")
 
-    def estimate(z, Mv, L):
-        return z - L * Mv
-
     def rate(Mw, Cx, CTv, E, Ed, L, kp, kd):
         return L * (Mw + Cx + CTv + kp * E + kd * Ed)
-
-    def initial(dhat0, Mv, L):
-        return L * Mv + dhat0
 
 
 class PaperObserver(MemberObserver):
